@@ -1,0 +1,3 @@
+"""pyotm: Optimal Transportation Meshfree simulation of dynamic fracture with eigenerosion."""
+
+__version__ = "0.1.0"
