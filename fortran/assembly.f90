@@ -1,0 +1,88 @@
+! Nodal mass, nodal forces and material-point kinematics of the OTM step (paper Algorithm 1,
+! lines 1 and 4-5). Array conventions: fortran/README.md.
+
+! Lumped nodal mass m_a = sum_p m_p N_a(x_p) and internal force f_a = -sum_p V_p sigma_p grad N_a(x_p)
+! (Algorithm 1, line 1). Gathered node by node over the transposed CSR lists (node_ptr, entry,
+! entry_row: the CSR entries touching node a, in increasing material-point order), so the result
+! is race-free and bitwise independent of the thread count.
+subroutine nodal_mass_and_force(n, m, nnz, node_ptr, entry, entry_row, values, gradients, &
+                                mass_weight, force_weight, stress, nodal_mass, force)
+  implicit none
+  integer, intent(in) :: n, m, nnz
+  integer, intent(in) :: node_ptr(n + 1), entry(nnz), entry_row(nnz)
+  real(8), intent(in) :: values(nnz), gradients(3, nnz)
+  real(8), intent(in) :: mass_weight(m)     ! m_p, zero for discarded points
+  real(8), intent(in) :: force_weight(m)    ! V_p, zero for failed points
+  real(8), intent(in) :: stress(3, 3, m)    ! symmetric, so the transpose convention is moot
+  real(8), intent(inout) :: nodal_mass(n), force(3, n)
+  integer :: a, j, k, p
+  real(8) :: ma, fa(3)
+  !$omp parallel do private(a, j, k, p, ma, fa) schedule(static)
+  do a = 1, n
+    ma = 0d0
+    fa = 0d0
+    do j = node_ptr(a) + 1, node_ptr(a + 1)
+      k = entry(j) + 1
+      p = entry_row(j) + 1
+      ma = ma + mass_weight(p) * values(k)
+      fa = fa - force_weight(p) * matmul(stress(:, :, p), gradients(:, k))
+    end do
+    nodal_mass(a) = ma
+    force(:, a) = fa
+  end do
+  !$omp end parallel do
+end subroutine nodal_mass_and_force
+
+! Material-point update (Algorithm 1, lines 4-5): x_p <- sum_a N_a(x_p) x_a,k+1,
+! dF = sum_a x_a,k+1 (x) grad N_a(x_p), F_new = dF F_old, V <- det(dF) V; jac = det(dF).
+subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gradients, x_nodes, &
+                                     x_points, f_old, f_new, volume, jac)
+  implicit none
+  integer, intent(in) :: n, m, nnz
+  integer, intent(in) :: indptr(m + 1), indices(nnz)
+  real(8), intent(in) :: values(nnz), gradients(3, nnz), x_nodes(3, n), f_old(3, 3, m)
+  real(8), intent(inout) :: x_points(3, m), f_new(3, 3, m), volume(m), jac(m)
+  integer :: p, k, a, i
+  real(8) :: xp(3), df(3, 3), det
+  !$omp parallel do private(p, k, a, i, xp, df, det) schedule(static)
+  do p = 1, m
+    xp = 0d0
+    df = 0d0
+    do k = indptr(p) + 1, indptr(p + 1)
+      a = indices(k) + 1
+      xp = xp + values(k) * x_nodes(:, a)
+      do i = 1, 3
+        df(i, :) = df(i, :) + x_nodes(i, a) * gradients(:, k)
+      end do
+    end do
+    det = df(1, 1) * (df(2, 2) * df(3, 3) - df(2, 3) * df(3, 2)) &
+        - df(1, 2) * (df(2, 1) * df(3, 3) - df(2, 3) * df(3, 1)) &
+        + df(1, 3) * (df(2, 1) * df(3, 2) - df(2, 2) * df(3, 1))
+    x_points(:, p) = xp
+    ! Stored blocks are transposes (fortran/README.md): (dF F)^T = F^T dF^T.
+    f_new(:, :, p) = matmul(f_old(:, :, p), transpose(df))
+    volume(p) = det * volume(p)
+    jac(p) = det
+  end do
+  !$omp end parallel do
+end subroutine material_point_kinematics
+
+! Interpolation of a nodal vector field to the material points: u_p = sum_a N_a(x_p) u_a.
+subroutine interpolate_to_points(n, m, nnz, indptr, indices, values, u_nodes, u_points)
+  implicit none
+  integer, intent(in) :: n, m, nnz
+  integer, intent(in) :: indptr(m + 1), indices(nnz)
+  real(8), intent(in) :: values(nnz), u_nodes(3, n)
+  real(8), intent(inout) :: u_points(3, m)
+  integer :: p, k
+  real(8) :: up(3)
+  !$omp parallel do private(p, k, up) schedule(static)
+  do p = 1, m
+    up = 0d0
+    do k = indptr(p) + 1, indptr(p + 1)
+      up = up + values(k) * u_nodes(:, indices(k) + 1)
+    end do
+    u_points(:, p) = up
+  end do
+  !$omp end parallel do
+end subroutine interpolate_to_points

@@ -1,0 +1,39 @@
+"""Thin wrappers of the assembly kernels (fortran/assembly.f90): nodal mass and forces
+(Algorithm 1, line 1) and the material-point kinematic update (lines 4-5)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import _kernels
+
+
+def nodal_mass_and_force(neighbourhoods, shape, mass_weight, force_weight, stress, nodal_mass, force):
+    """Lumped mass ``m_a = sum_p m_p N_a(x_p)`` and internal force
+    ``f_a = -sum_p V_p sigma_p grad N_a(x_p)``, written into ``nodal_mass (N,)`` and ``force (N, 3)``.
+
+    ``mass_weight (M,)`` is ``m_p`` (zero for discarded points), ``force_weight (M,)`` is ``V_p``
+    (zero for failed points). ``neighbourhoods`` supplies the transposed CSR lists.
+    """
+    nb = neighbourhoods
+    _kernels.nodal_mass_and_force(nb.node_ptr, nb.entry, nb.entry_row, shape.values,
+                                  shape.gradients.T, mass_weight, force_weight, stress.T,
+                                  nodal_mass, force.T)
+
+
+def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, jacobian):
+    """Algorithm 1, lines 4-5: move the material points with the nodes and update ``F`` and ``V``.
+
+    ``x_points``, ``F_new``, ``volume`` and ``jacobian = det(dF)`` are written in place.
+    """
+    _kernels.material_point_kinematics(shape.indptr, shape.indices, shape.values,
+                                       shape.gradients.T, x_nodes.T, x_points.T, F_old.T,
+                                       F_new.T, volume, jacobian)
+
+
+def interpolate_to_points(shape, u_nodes, out=None):
+    """``u_p = sum_a N_a(x_p) u_a`` for a nodal vector field ``u_nodes (N, 3)``; returns ``(M, 3)``."""
+    if out is None:
+        out = np.empty((len(shape.indptr) - 1, 3))
+    _kernels.interpolate_to_points(shape.indptr, shape.indices, shape.values, u_nodes.T, out.T)
+    return out

@@ -1,0 +1,51 @@
+"""Compressible Neo-Hookean solid (fortran/elastic.f90): the elastic material of the solver's
+verification tests. Implements the material protocol of ``pyotm.material``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import _kernels
+from .._threads import using_threads
+
+
+@dataclass(frozen=True)
+class NeoHookean:
+    """``W = mu/2 (tr C - 3) - mu ln J + lambda/2 (ln J)^2`` per unit reference volume [J/m^3].
+
+    Built from Young's modulus ``E`` [Pa], Poisson's ratio ``nu`` and ``density`` rho0 [kg/m^3].
+    """
+
+    E: float
+    nu: float
+    density: float
+
+    def __post_init__(self):
+        for name, value, ok, valid in (("E", self.E, self.E > 0, "> 0 Pa"),
+                                       ("nu", self.nu, -1 < self.nu < 0.5, "in (-1, 0.5)"),
+                                       ("density", self.density, self.density > 0, "> 0 kg/m^3")):
+            if not (np.isfinite(value) and ok):
+                raise ValueError(f"NeoHookean: {name} = {value!r} is not valid; it must be {valid}")
+
+    @property
+    def shear_modulus(self) -> float:
+        return self.E / (2 * (1 + self.nu))
+
+    @property
+    def lame_lambda(self) -> float:
+        return self.E * self.nu / ((1 + self.nu) * (1 - 2 * self.nu))
+
+    def initial_state(self, m: int) -> dict[str, np.ndarray]:
+        return {}
+
+    def update(self, F_old, F_new, dt, internal, stress, energy_density, threads=None) -> None:
+        """Cauchy stress and strain-energy density at ``F_new`` (the model has no history)."""
+        with using_threads(threads):
+            _kernels.neo_hookean(self.shear_modulus, self.lame_lambda, F_new.T, stress.T,
+                                 energy_density)
+
+    def wave_speed(self, internal) -> float:
+        """Small-strain longitudinal wave speed ``sqrt((lambda + 2 mu) / rho0)`` [m/s]."""
+        return float(np.sqrt((self.lame_lambda + 2 * self.shear_modulus) / self.density))

@@ -1,0 +1,231 @@
+"""The explicit OTM time step (paper, Algorithm 1) and the problem it advances.
+
+The solver knows nothing about a particular case: a :class:`Problem` is data (nodes and material
+points, a material, tractions, optional erosion) and :class:`Simulation` advances it. The body of
+:meth:`Simulation.step` is Algorithm 1, one named phase per line.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections import defaultdict
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import assembly, maxent
+from ._threads import using_threads
+from .errors import SimulationError
+from .neighbours import NodalNeighbourhoods
+from .state import MaterialPoints, Nodes
+
+
+@dataclass
+class Problem:
+    """What to simulate.
+
+    nodes, material_points : the discretisation (``pyotm.discretisation``); velocity boundary
+    conditions are the ``fixed`` / ``prescribed_velocity`` arrays of ``nodes``.
+    material : a constitutive model (``pyotm.material`` protocol).
+    tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes)`` (e.g. a facet pressure).
+    erosion : optional eigenerosion model (Algorithm 1, lines 7-8).
+    gamma, tol0 : max-ent locality ``beta = gamma / h^2`` and support cut-off (pyotm.maxent).
+    cfl : Courant number of the stable time step ``dt = cfl min_p h_p / c_p``.
+    skin : Verlet skin of the nodal neighbourhoods, as a fraction of the support radius.
+    """
+
+    nodes: Nodes
+    material_points: MaterialPoints
+    material: object
+    tractions: list = field(default_factory=list)
+    erosion: object | None = None
+    gamma: float = 1.8
+    tol0: float = 1e-6
+    cfl: float = 0.3
+    skin: float = 0.3
+
+    def __post_init__(self):
+        for name, value, ok, valid in (("gamma", self.gamma, self.gamma > 0, "> 0"),
+                                       ("tol0", self.tol0, 0 < self.tol0 < 1, "in (0, 1)"),
+                                       ("cfl", self.cfl, 0 < self.cfl <= 1, "in (0, 1]"),
+                                       ("skin", self.skin, self.skin >= 0, ">= 0")):
+            if not (np.isfinite(value) and ok):
+                raise ValueError(f"Problem: {name} = {value!r} is not valid; it must be {valid}")
+
+
+class Simulation:
+    """Advances a :class:`Problem` in time with the OTM scheme.
+
+    State: ``nodes``, ``material_points``, ``shape`` (max-ent functions at the material points),
+    ``neighbourhoods``, ``time`` [s], ``step_count``; energy bookkeeping in ``external_work`` [J].
+    ``timings`` accumulates wall time per phase [s].
+    """
+
+    def __init__(self, problem: Problem, threads: int | None = None):
+        self.problem = problem
+        self.nodes = problem.nodes
+        self.material_points = mp = problem.material_points
+        self.material = problem.material
+        self.threads = threads
+        if not mp.internal:
+            mp.internal = problem.material.initial_state(len(mp))
+        self.neighbourhoods = NodalNeighbourhoods(problem.skin, threads)
+        self.time = 0.0
+        self.step_count = 0
+        self.external_work = 0.0
+        self.timings: dict[str, float] = defaultdict(float)
+        self._dt_previous = 0.0
+        self._lam = None
+        self._F_old = np.empty_like(mp.F)
+        self._jacobian = np.empty(len(mp))
+        self._force_external = np.zeros_like(self.nodes.x)
+        self.update_neighbourhoods()
+        self.update_shape_functions()
+        with using_threads(threads):
+            self.material.update(mp.F, mp.F, 0.0, mp.internal, mp.stress, mp.energy_density)
+
+    # ---------------------------------------------------------------- Algorithm 1
+    def step(self, dt: float | None = None) -> float:
+        """Advance one time step ``dt`` [s] (default: the stable step); returns the ``dt`` used."""
+        dt = self.stable_time_step() if dt is None else float(dt)
+        with using_threads(self.threads):
+            self.compute_nodal_mass_and_forces()      # line 1
+            self.update_nodes(dt)                     # lines 2-3
+            self.update_material_points()             # lines 4-5
+            self.constitutive_update(dt)              # line 6
+            self.erode()                              # lines 7-8
+            self.update_neighbourhoods()              # line 9
+            self.update_shape_functions()             # lines 10-11
+        self.time += dt
+        self.step_count += 1
+        self._dt_previous = dt
+        return dt
+
+    # ---------------------------------------------------------------- phases
+    def compute_nodal_mass_and_forces(self) -> None:
+        """Line 1: lumped mass, internal forces, external tractions, accelerations."""
+        with self._timed("forces"):
+            mp, nodes = self.material_points, self.nodes
+            mass_weight = np.where(self.discarded, 0.0, mp.mass)
+            force_weight = np.where(mp.failed, 0.0, mp.volume)
+            self.force = np.empty_like(nodes.x)
+            assembly.nodal_mass_and_force(self.neighbourhoods, self.shape, mass_weight,
+                                          force_weight, mp.stress, nodes.mass, self.force)
+            self._force_external.fill(0.0)
+            for traction in self.problem.tractions:
+                traction.add_nodal_forces(self.time, nodes.x, self._force_external)
+            self.force += self._force_external
+            has_mass = nodes.mass > 0
+            self.acceleration = np.zeros_like(nodes.x)
+            self.acceleration[has_mass] = self.force[has_mass] / nodes.mass[has_mass, None]
+
+    def update_nodes(self, dt: float) -> None:
+        """Lines 2-3: ``x_k+1 = x_k + dt_k (v_k + (dt_k + dt_k-1)/2 a_k)``, ``v_k+1 = (x_k+1 - x_k)/dt_k``.
+
+        The paper prints ``dt_k / 2`` for the acceleration term; that is the first step
+        (``dt_-1 = 0``) of the variational scheme, whose discrete Euler-Lagrange equations give
+        ``(dt_k + dt_k-1) / 2`` thereafter (central differences; see docs/algorithm.md and
+        tests/test_solver_elastic.py::test_wave_speed).
+        """
+        with self._timed("kinematics"):
+            nodes = self.nodes
+            v = nodes.v + 0.5 * (dt + self._dt_previous) * self.acceleration
+            v[nodes.fixed] = nodes.prescribed_velocity[nodes.fixed]
+            displacement = dt * v
+            self.external_work += float(np.sum(self._force_external * displacement))
+            nodes.x += displacement
+            nodes.v = v
+
+    def update_material_points(self) -> None:
+        """Lines 4-5: material-point positions, ``F <- dF F`` and ``V <- det(dF) V``."""
+        with self._timed("kinematics"):
+            mp = self.material_points
+            self._F_old[...] = mp.F
+            assembly.material_point_kinematics(self.shape, self.nodes.x, mp.x, self._F_old, mp.F,
+                                               mp.volume, self._jacobian)
+            bad = ~(self._jacobian > 0) & ~mp.failed
+            if np.any(bad):
+                p = int(np.flatnonzero(bad)[0])
+                raise SimulationError(f"material point {p} inverted: det(dF) = {self._jacobian[p]:.3e}",
+                                      step=self.step_count, time=self.time, point=p)
+
+    def constitutive_update(self, dt: float) -> None:
+        """Line 6: stress, internal state and energy density at the new deformation."""
+        with self._timed("constitutive"):
+            mp = self.material_points
+            self.material.update(self._F_old, mp.F, dt, mp.internal, mp.stress, mp.energy_density)
+            mp.stress[mp.failed] = 0.0
+            mp.energy_density[mp.failed] = 0.0
+            bad = ~np.isfinite(mp.energy_density)
+            if np.any(bad):
+                p = int(np.flatnonzero(bad)[0])
+                raise SimulationError(f"constitutive update of material point {p} gave NaN",
+                                      step=self.step_count, time=self.time, point=p)
+
+    def erode(self) -> None:
+        """Lines 7-8: energy-release rates, eq. (3); fail points with ``G_p >= G_c``, eq. (5)."""
+        if self.problem.erosion is None:
+            return
+        with self._timed("erosion"):
+            self.problem.erosion.update(self.material_points)
+
+    def update_neighbourhoods(self) -> None:
+        """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed)."""
+        with self._timed("neighbours"):
+            mp = self.material_points
+            self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius())
+
+    def update_shape_functions(self) -> None:
+        """Lines 10-11: max-ent shape functions and gradients at the new positions."""
+        with self._timed("shape functions"):
+            nb, mp, pb = self.neighbourhoods, self.material_points, self.problem
+            try:
+                self.shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
+                                                    tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
+                                                    lam0=self._lam)
+            except ValueError as error:
+                raise SimulationError(f"max-ent shape functions failed: {error}",
+                                      step=self.step_count, time=self.time) from error
+            self._lam = self.shape.lam
+
+    # ---------------------------------------------------------------- derived quantities
+    @property
+    def discarded(self) -> np.ndarray:
+        """Failed points connected to no node: their mass is dropped from the nodal mass."""
+        erosion = self.problem.erosion
+        if erosion is None:
+            return np.zeros(len(self.material_points), dtype=bool)
+        return erosion.discarded_points(self.material_points, self.neighbourhoods)
+
+    def support_radius(self) -> np.ndarray:
+        """Max-ent support radius ``h sqrt(-ln tol0 / gamma)`` of each material point [m]."""
+        return self.material_points.spacing * np.sqrt(-np.log(self.problem.tol0) / self.problem.gamma)
+
+    def stable_time_step(self) -> float:
+        """CFL time step ``cfl * min_p h_p / c_p`` [s] over the intact material points."""
+        mp = self.material_points
+        c = np.broadcast_to(self.material.wave_speed(mp.internal), (len(mp),))
+        intact = ~mp.failed
+        return float(self.problem.cfl * np.min(mp.spacing[intact] / c[intact]))
+
+    def kinetic_energy(self) -> float:
+        """``1/2 sum_a m_a |v_a|^2`` [J] with the current lumped masses."""
+        return 0.5 * float(np.sum(self.nodes.mass * np.sum(self.nodes.v ** 2, axis=1)))
+
+    def internal_energy(self) -> float:
+        """``sum_p V0_p W_p`` [J] over the intact points (W per unit reference volume)."""
+        mp = self.material_points
+        return float(np.sum(mp.volume0 * mp.energy_density))
+
+    def linear_momentum(self) -> np.ndarray:
+        return np.sum(self.nodes.mass[:, None] * self.nodes.v, axis=0)
+
+    def angular_momentum(self) -> np.ndarray:
+        return np.sum(np.cross(self.nodes.x, self.nodes.mass[:, None] * self.nodes.v), axis=0)
+
+    @contextmanager
+    def _timed(self, phase: str):
+        start = _time.perf_counter()
+        yield
+        self.timings[phase] += _time.perf_counter() - start

@@ -1,0 +1,35 @@
+"""Pure-numpy twins of fortran/assembly.f90 and fortran/elastic.f90."""
+
+import numpy as np
+
+
+def rows_of(indptr):
+    return np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+
+
+def nodal_mass_and_force(n, indptr, indices, values, gradients, mass_weight, force_weight, stress):
+    rows = rows_of(indptr)
+    mass = np.bincount(indices, weights=mass_weight[rows] * values, minlength=n)
+    contribution = -force_weight[rows, None] * np.einsum("kij,kj->ki", stress[rows], gradients)
+    force = np.stack([np.bincount(indices, weights=contribution[:, i], minlength=n) for i in range(3)], 1)
+    return mass, force
+
+
+def material_point_kinematics(indptr, indices, values, gradients, x_nodes, F_old, volume):
+    rows = rows_of(indptr)
+    m = len(indptr) - 1
+    x = np.zeros((m, 3))
+    np.add.at(x, rows, values[:, None] * x_nodes[indices])
+    dF = np.zeros((m, 3, 3))
+    np.add.at(dF, rows, np.einsum("ki,kj->kij", x_nodes[indices], gradients))
+    J = np.linalg.det(dF)
+    return x, dF @ F_old, volume * J, J
+
+
+def neo_hookean(mu, lam, F):
+    J = np.linalg.det(F)
+    B = F @ np.swapaxes(F, 1, 2)
+    I = np.eye(3)
+    stress = (mu * (B - I) + lam * np.log(J)[:, None, None] * I) / J[:, None, None]
+    W = 0.5 * mu * (np.trace(B, axis1=1, axis2=2) - 3) - mu * np.log(J) + 0.5 * lam * np.log(J) ** 2
+    return stress, W

@@ -1,0 +1,127 @@
+"""Assembly and elastic kernels against their numpy twins; no f2py copies; thread independence."""
+
+import numpy as np
+import pytest
+
+import reference_assembly as ref
+from pyotm import assembly
+from pyotm._threads import using_threads
+from pyotm.material import NeoHookean
+from pyotm.neighbours import NodalNeighbourhoods
+
+
+@pytest.fixture
+def random_problem():
+    rng = np.random.default_rng(7)
+    n, m = 300, 500
+    x_nodes = rng.random((n, 3))
+    x_points = rng.random((m, 3))
+    nb = NodalNeighbourhoods(skin=0.0)
+    nb.update(x_nodes, x_points, np.full(m, 0.25))
+
+    class Shape:  # random CSR values and gradients with the neighbourhoods' structure
+        indptr, indices = nb.indptr, nb.indices
+        values = rng.random(len(nb.indices))
+        gradients = rng.normal(size=(len(nb.indices), 3))
+
+    stress = rng.normal(size=(m, 3, 3))
+    stress = stress + np.swapaxes(stress, 1, 2)
+    return dict(nb=nb, shape=Shape, x_nodes=x_nodes, mass=rng.random(m), volume=rng.random(m),
+                stress=stress, F=np.eye(3) + 0.1 * rng.normal(size=(m, 3, 3)), n=n, m=m)
+
+
+def test_nodal_mass_and_force_match_numpy(random_problem, no_array_copies):
+    p = random_problem
+    mass, force = np.empty(p["n"]), np.empty((p["n"], 3))
+    with no_array_copies():
+        assembly.nodal_mass_and_force(p["nb"], p["shape"], p["mass"], p["volume"], p["stress"], mass, force)
+    m_ref, f_ref = ref.nodal_mass_and_force(p["n"], p["nb"].indptr, p["nb"].indices, p["shape"].values,
+                                            p["shape"].gradients, p["mass"], p["volume"], p["stress"])
+    np.testing.assert_allclose(mass, m_ref, rtol=1e-13)
+    np.testing.assert_allclose(force, f_ref, rtol=1e-12, atol=1e-12 * np.abs(f_ref).max())
+
+
+def test_nodal_gather_is_bitwise_independent_of_threads(random_problem):
+    p = random_problem
+    results = []
+    for threads in (1, 2):
+        mass, force = np.empty(p["n"]), np.empty((p["n"], 3))
+        with using_threads(threads):
+            assembly.nodal_mass_and_force(p["nb"], p["shape"], p["mass"], p["volume"], p["stress"],
+                                          mass, force)
+        results.append((mass, force))
+    assert np.array_equal(results[0][0], results[1][0]) and np.array_equal(results[0][1], results[1][1])
+
+
+def test_material_point_kinematics_match_numpy(random_problem, no_array_copies):
+    p = random_problem
+    x = np.empty((p["m"], 3))
+    F_new, volume, J = np.empty_like(p["F"]), p["volume"].copy(), np.empty(p["m"])
+    with no_array_copies():
+        assembly.material_point_kinematics(p["shape"], p["x_nodes"], x, p["F"], F_new, volume, J)
+    x_ref, F_ref, V_ref, J_ref = ref.material_point_kinematics(
+        p["nb"].indptr, p["nb"].indices, p["shape"].values, p["shape"].gradients, p["x_nodes"],
+        p["F"], p["volume"])
+    np.testing.assert_allclose(x, x_ref, rtol=1e-13)
+    np.testing.assert_allclose(F_new, F_ref, rtol=1e-12, atol=1e-12 * np.abs(F_ref).max())
+    np.testing.assert_allclose(J, J_ref, rtol=1e-10)
+    np.testing.assert_allclose(volume, V_ref, rtol=1e-10)
+
+
+def test_interpolation_matches_numpy(random_problem, no_array_copies):
+    p = random_problem
+    u = np.random.default_rng(3).normal(size=(p["n"], 3))
+    with no_array_copies():
+        up = assembly.interpolate_to_points(p["shape"], u)
+    rows = ref.rows_of(p["nb"].indptr)
+    expected = np.zeros((p["m"], 3))
+    np.add.at(expected, rows, p["shape"].values[:, None] * u[p["nb"].indices])
+    np.testing.assert_allclose(up, expected, rtol=1e-13)
+
+
+def test_neo_hookean_matches_numpy_and_is_stress_free_at_identity(random_problem, no_array_copies):
+    p = random_problem
+    material = NeoHookean(E=200e9, nu=0.3, density=8000.0)
+    stress, W = np.empty_like(p["F"]), np.empty(p["m"])
+    with no_array_copies():
+        material.update(p["F"], p["F"], 1e-6, {}, stress, W)
+    s_ref, W_ref = ref.neo_hookean(material.shear_modulus, material.lame_lambda, p["F"])
+    np.testing.assert_allclose(stress, s_ref, rtol=1e-12, atol=1e-12 * np.abs(s_ref).max())
+    np.testing.assert_allclose(W, W_ref, rtol=1e-11, atol=1e-12 * np.abs(W_ref).max())
+    identity = np.tile(np.eye(3), (4, 1, 1))
+    s0, W0 = np.empty_like(identity), np.empty(4)
+    material.update(identity, identity, 1e-6, {}, s0, W0)
+    assert np.abs(s0).max() == 0 and np.abs(W0).max() == 0
+
+
+def test_neo_hookean_stress_is_the_derivative_of_its_energy():
+    """Kirchhoff stress tau = J sigma = dW/dF F^T: central differences of W."""
+    material = NeoHookean(E=200e9, nu=0.3, density=8000.0)
+    F = np.array([[1.05, 0.02, -0.01], [0.03, 0.97, 0.04], [-0.02, 0.01, 1.02]])
+    stress, W = np.empty((1, 3, 3)), np.empty(1)
+    material.update(F[None], F[None], 0.0, {}, stress, W)
+    dW = np.empty((3, 3))
+    eps = 1e-6
+    for i in range(3):
+        for j in range(3):
+            Wpm = []
+            for sign in (1, -1):
+                Fp = F.copy()
+                Fp[i, j] += sign * eps
+                s, w = np.empty((1, 3, 3)), np.empty(1)
+                material.update(Fp[None], Fp[None], 0.0, {}, s, w)
+                Wpm.append(w[0])
+            dW[i, j] = (Wpm[0] - Wpm[1]) / (2 * eps)
+    np.testing.assert_allclose(np.linalg.det(F) * stress[0], dW @ F.T, rtol=1e-6, atol=1e-6 * np.abs(dW).max())
+
+
+def test_f2py_copy_report_catches_a_copy(capfd):
+    """Control: the no-copy check can fail. A C-ordered (M, 3) array passed untransposed is copied."""
+    from pyotm import _kernels
+    indptr = np.array([0, 1], dtype=np.intc)
+    indices = np.array([0], dtype=np.intc)
+    u_nodes = np.ones((3, 2))  # C-ordered, but the kernel wants a column-major (3, n) array
+    out = np.zeros((3, 1), order="F")
+    capfd.readouterr()
+    _kernels.interpolate_to_points(indptr, indices, np.ones(1), u_nodes, out)
+    assert "copied an array" in capfd.readouterr().err

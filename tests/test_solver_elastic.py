@@ -1,0 +1,134 @@
+"""Verification of the explicit OTM step (Algorithm 1) with an elastic material: patch test,
+rigid motions, momentum and energy conservation, the longitudinal wave speed, mass."""
+
+import numpy as np
+import pytest
+
+from pyotm.discretisation import box_mesh, from_tetrahedra
+from pyotm.material import NeoHookean
+from pyotm.solver import Problem, Simulation
+
+STEEL = NeoHookean(E=200e9, nu=0.3, density=8000.0)
+
+
+def block(cells=(4, 4, 4), lengths=(1.0, 1.0, 1.0), material=STEEL, centred=False, **options):
+    d = from_tetrahedra(*box_mesh(lengths, cells), density=material.density)
+    if centred:
+        centre = d.nodes.x.mean(axis=0)
+        d.nodes.x -= centre
+        d.material_points.x -= centre
+    return Simulation(Problem(d.nodes, d.material_points, material, **options), threads=2)
+
+
+def test_patch_test_homogeneous_deformation_is_reproduced_to_round_off():
+    """All nodes moved by a prescribed affine velocity field x' = L x: every material point gets
+    F = exp-like affine map exactly, and the uniform Neo-Hookean stress of that F."""
+    sim = block()
+    nodes, mp = sim.nodes, sim.material_points
+    L = np.array([[1.0, 0.3, -0.2], [0.1, -0.5, 0.4], [0.2, 0.0, 0.7]]) * 1e3  # 1/s
+    nodes.fixed[:] = True
+    X0 = nodes.x.copy()
+    dt = 1e-6
+    A = np.eye(3)
+    for _ in range(20):
+        nodes.prescribed_velocity[:] = nodes.x @ L.T
+        sim.step(dt)
+        A = (np.eye(3) + dt * L) @ A
+    np.testing.assert_allclose(nodes.x, X0 @ A.T, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(mp.F, np.broadcast_to(A, mp.F.shape), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(mp.volume, mp.volume0 * np.linalg.det(A), rtol=1e-13)
+    J = np.linalg.det(A)
+    B = A @ A.T
+    mu, lam = STEEL.shear_modulus, STEEL.lame_lambda
+    sigma = (mu * (B - np.eye(3)) + lam * np.log(J) * np.eye(3)) / J
+    np.testing.assert_allclose(mp.stress, np.broadcast_to(sigma, mp.stress.shape),
+                               rtol=0, atol=1e-12 * np.abs(sigma).max())
+
+
+def test_rigid_translation_creates_no_stress_and_conserves_momentum():
+    sim = block()
+    sim.nodes.v[:] = [120.0, -40.0, 75.0]
+    P0 = sim.material_points.mass.sum() * np.array([120.0, -40.0, 75.0])
+    for _ in range(30):
+        sim.step()
+    assert np.abs(sim.material_points.stress).max() < 1e-12 * STEEL.E
+    np.testing.assert_allclose(sim.linear_momentum(), P0, rtol=1e-13)
+
+
+def test_rigid_rotation_creates_no_spurious_torque():
+    """A spinning free body: internal forces of a symmetric stress exert no torque, so the
+    angular momentum each step carries (sum_a m_a,k x_a,k+1 x v_a,k+1) is conserved to
+    round-off, and so is the linear momentum (zero)."""
+    sim = block(centred=True)
+    omega = np.array([0.0, 0.0, 50.0])  # rad/s
+    sim.nodes.v[:] = np.cross(omega, sim.nodes.x)
+    sim.compute_nodal_mass_and_forces()
+    H0 = sim.angular_momentum()
+    scale = np.abs(H0).max()
+    for _ in range(40):
+        sim.step()
+        np.testing.assert_allclose(sim.angular_momentum(), H0, rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(sim.linear_momentum(), 0.0, atol=1e-12 * scale)
+    # straight-line steps of a rotating body stretch it by O((omega dt)^2): stress stays tiny
+    assert np.abs(sim.material_points.stress).max() < 1e-6 * STEEL.E
+
+
+def test_mass_is_conserved():
+    sim = block()
+    rng = np.random.default_rng(1)
+    sim.nodes.v[:] = rng.normal(scale=5.0, size=sim.nodes.v.shape)
+    m0 = sim.material_points.mass.copy()
+    for _ in range(20):
+        sim.step()
+        assert np.array_equal(sim.material_points.mass, m0)
+        assert sim.nodes.mass.sum() == pytest.approx(m0.sum(), rel=1e-13)
+    assert np.sum(sim.material_points.volume0 * STEEL.density) == pytest.approx(m0.sum(), rel=1e-15)
+
+
+def longitudinal_wave_speed(nx):
+    """Measured wave speed in a laterally constrained bar (uniaxial strain), first free-free mode
+    ``u ~ cos(pi x / L)``: a quarter period after release of v = v0 cos(pi x/L) the modal
+    momentum crosses zero; c = 2 L / T."""
+    L = 1.0
+    sim = block(cells=(nx, 1, 1), lengths=(L, L / nx, L / nx), cfl=0.2)
+    nodes = sim.nodes
+    nodes.fixed[:, 1:] = True  # lateral displacement suppressed: c = sqrt((lambda + 2 mu) / rho)
+    X = nodes.x[:, 0].copy()
+    nodes.v[:, 0] = 1e-3 * np.cos(np.pi * X / L)
+    mode = np.cos(np.pi * X / L)
+    sim.compute_nodal_mass_and_forces()
+    q_previous, t_previous = np.sum(nodes.mass * nodes.v[:, 0] * mode), 0.0
+    while True:
+        t_start = sim.time
+        sim.step()
+        t_mid = 0.5 * (t_start + sim.time)  # v_k+1 is the velocity of the interval (k, k+1)
+        q = np.sum(nodes.mass * nodes.v[:, 0] * mode)
+        if q < 0:
+            t_quarter = t_previous + (t_mid - t_previous) * q_previous / (q_previous - q)
+            return L / (2 * t_quarter)
+        q_previous, t_previous = q, t_mid
+
+
+def test_wave_speed():
+    c_exact = np.sqrt((STEEL.lame_lambda + 2 * STEEL.shear_modulus) / STEEL.density)
+    errors = [abs(longitudinal_wave_speed(nx) / c_exact - 1) for nx in (10, 20, 40)]
+    assert errors[-1] < 0.02
+    assert errors[0] > errors[1] > errors[2]
+
+
+def test_energy_of_a_freely_vibrating_block_is_conserved_over_ten_periods():
+    L = 1.0
+    sim = block(cells=(6, 6, 6), lengths=(L, L, L), cfl=0.3)
+    X = sim.nodes.x
+    # a bending-like mode: transverse velocity varying along x, zero net momentum
+    sim.nodes.v[:, 1] = 0.5 * np.cos(np.pi * X[:, 0] / L)
+    sim.compute_nodal_mass_and_forces()
+    E0 = sim.kinetic_energy() + sim.internal_energy()
+    c = np.sqrt((STEEL.lame_lambda + 2 * STEEL.shear_modulus) / STEEL.density)
+    period_bound = 2 * L / (c * np.sqrt(STEEL.shear_modulus / (STEEL.lame_lambda + 2 * STEEL.shear_modulus)))
+    drift = 0.0
+    while sim.time < 10 * period_bound:
+        sim.step()
+        drift = max(drift, abs(sim.kinetic_energy() + sim.internal_energy() - E0) / E0)
+    assert drift < 0.01
+    assert sim.internal_energy() > 1e-3 * E0  # the block did deform
