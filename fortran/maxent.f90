@@ -1,0 +1,202 @@
+! Local maximum-entropy shape functions and gradients (Arroyo & Ortiz 2006), see docs/maxent.md.
+!
+! Everything is unit-free: distances are scaled by the spacing h of the point,
+!   dh_a = (x - x_a) / h,   lh = lambda h,   f_a = -gamma |dh_a|^2 + lh . dh_a,
+!   N_a = exp(f_a) / Z,     Z = sum_b exp(f_b)                             (A&O eq. 31)
+!   r = sum_a N_a dh_a = d(log Z)/d(lh),  J = sum_a N_a dh_a (x) dh_a - r (x) r = d2(log Z)/d(lh)2
+! lh minimises the convex log Z (A&O eq. 32): r = 0 is the first-order consistency constraint.
+! Gradient (constant beta = gamma / h^2, A&O eq. 39): grad N_a = -N_a J^-1 (dh_a - r) / h; r = 0 at
+! the solution, and keeping it makes sum_a grad N_a = 0 and sum_a x_a (x) grad N_a = I hold to
+! round-off whatever the Newton residual (docs/maxent.md).
+
+! Shape functions, gradients and multipliers at m points, one OpenMP iteration per point.
+! CSR row p (0-based indptr/indices) lists the nodes of point p. lam (in: warm start, out:
+! converged) is the physical multiplier lambda [1/m]. status(p): 0 converged, 1 no convergence
+! in max_iter Newton iterations, 2 line search stalled, 3 J singular at the solution.
+subroutine maxent_shape_functions(m, n, nnz, x, xa, h, gamma, indptr, indices, tol, max_iter, &
+                                  lam, values, gradients, iterations, status)
+  implicit none
+  integer, intent(in) :: m, n, nnz, max_iter
+  real(8), intent(in) :: x(3, m), xa(3, n), h(m), gamma, tol
+  integer, intent(in) :: indptr(m + 1), indices(nnz)
+  real(8), intent(inout) :: lam(3, m), values(nnz), gradients(3, nnz)
+  integer, intent(inout) :: iterations(m), status(m)
+  integer :: p, k, k0, k1
+  real(8) :: lh(3), r(3), jac(3, 3)
+
+  !$omp parallel do schedule(dynamic, 64) private(p, k, k0, k1, lh, r, jac)
+  do p = 1, m
+    k0 = indptr(p) + 1
+    k1 = indptr(p + 1)
+    ! The gradient slots of the row hold dh_a until the gradients overwrite them.
+    do k = k0, k1
+      gradients(:, k) = (x(:, p) - xa(:, indices(k) + 1)) / h(p)
+    end do
+    lh = lam(:, p) * h(p)
+    call maxent_newton(k1 - k0 + 1, gradients(:, k0:k1), gamma, tol, max_iter, lh, &
+                       values(k0:k1), r, jac, iterations(p), status(p))
+    lam(:, p) = lh / h(p)
+    if (status(p) == 0) then
+      call maxent_gradients(k1 - k0 + 1, r, jac, h(p), values(k0:k1), gradients(:, k0:k1), status(p))
+    end if
+  end do
+  !$omp end parallel do
+end subroutine maxent_shape_functions
+
+! Newton iteration on log Z for the scaled multiplier lh (A&O section 4.2), with a backtracking
+! line search: a step is accepted when it satisfies Armijo's condition on log Z or reduces |r|
+! (near the solution log Z is flat to round-off and only |r| can still measure progress).
+subroutine maxent_newton(k, dh, gamma, tol, max_iter, lh, nval, r, jac, iters, status)
+  implicit none
+  integer, intent(in) :: k, max_iter
+  real(8), intent(in) :: dh(3, k), gamma, tol
+  real(8), intent(inout) :: lh(3)
+  real(8), intent(out) :: nval(k), r(3), jac(3, 3)
+  integer, intent(out) :: iters, status
+  real(8), parameter :: armijo = 1.0d-4, alpha_min = 1.0d-12
+  real(8) :: logz, step(3), slope, alpha, lt(3), logzt, rt(3), jact(3, 3)
+
+  call maxent_moments(k, dh, gamma, lh, nval, logz, r, jac)
+  iters = 0
+  status = 0
+  do while (norm2(r) > tol)
+    if (iters == max_iter) then
+      status = 1
+      return
+    end if
+    iters = iters + 1
+    call maxent_newton_direction(jac, r, step)
+    slope = dot_product(r, step)
+    alpha = 1.0d0
+    do
+      lt = lh + alpha * step
+      call maxent_moments(k, dh, gamma, lt, nval, logzt, rt, jact)
+      if (logzt <= logz + armijo * alpha * slope .or. norm2(rt) < norm2(r)) exit
+      alpha = 0.5d0 * alpha
+      if (alpha < alpha_min) then
+        status = 2
+        return
+      end if
+    end do
+    lh = lt
+    logz = logzt
+    r = rt
+    jac = jact
+  end do
+end subroutine maxent_newton
+
+! N_a, log Z, r and J at the scaled multiplier lh (see the header). The exponents are shifted by
+! their maximum so that exp neither overflows nor underflows for every node at once.
+subroutine maxent_moments(k, dh, gamma, lh, nval, logz, r, jac)
+  implicit none
+  integer, intent(in) :: k
+  real(8), intent(in) :: dh(3, k), gamma, lh(3)
+  real(8), intent(out) :: nval(k), logz, r(3), jac(3, 3)
+  integer :: a, i
+  real(8) :: fmax, z
+
+  do a = 1, k
+    nval(a) = -gamma * dot_product(dh(:, a), dh(:, a)) + dot_product(lh, dh(:, a))
+  end do
+  fmax = maxval(nval)
+  z = 0.0d0
+  do a = 1, k
+    nval(a) = exp(nval(a) - fmax)
+    z = z + nval(a)
+  end do
+  logz = fmax + log(z)
+  nval = nval / z
+  r = 0.0d0
+  jac = 0.0d0
+  do a = 1, k
+    r = r + nval(a) * dh(:, a)
+    do i = 1, 3
+      jac(:, i) = jac(:, i) + (nval(a) * dh(i, a)) * dh(:, a)
+    end do
+  end do
+  do i = 1, 3
+    jac(:, i) = jac(:, i) - r(i) * r
+  end do
+end subroutine maxent_moments
+
+! Newton step: J step = -r. Where J is numerically singular (a Cholesky pivot below 1e-14 of its
+! diagonal entry) the damped system (J + mu I) step = -r is solved instead, mu = 1e-8 tr J
+! (Levenberg), and the step length is capped, so that the line search always gets a descent step.
+subroutine maxent_newton_direction(jac, r, step)
+  implicit none
+  real(8), intent(in) :: jac(3, 3), r(3)
+  real(8), intent(out) :: step(3)
+  real(8), parameter :: step_max = 10.0d0
+  real(8) :: damped(3, 3), mu
+  logical :: ok
+  integer :: i
+
+  call maxent_cholesky_solve(jac, -r, step, ok)
+  if (.not. ok) then
+    mu = 1.0d-8 * (jac(1, 1) + jac(2, 2) + jac(3, 3)) + tiny(1.0d0)
+    damped = jac
+    do i = 1, 3
+      damped(i, i) = damped(i, i) + mu
+    end do
+    call maxent_cholesky_solve(damped, -r, step, ok)
+    if (.not. ok) step = -r
+  end if
+  if (norm2(step) > step_max) step = step * (step_max / norm2(step))
+end subroutine maxent_newton_direction
+
+! Solves a x = b for a symmetric positive-definite 3x3 a by Cholesky factorisation; ok is false
+! (and x undefined) when a pivot falls below 1e-14 of its diagonal entry.
+subroutine maxent_cholesky_solve(a, b, x, ok)
+  implicit none
+  real(8), intent(in) :: a(3, 3), b(3)
+  real(8), intent(out) :: x(3)
+  logical, intent(out) :: ok
+  real(8), parameter :: pivot_min = 1.0d-14
+  real(8) :: l(3, 3), d
+  integer :: i, j
+
+  ok = .false.
+  x = 0.0d0
+  l = 0.0d0
+  do j = 1, 3
+    d = a(j, j) - dot_product(l(j, 1:j - 1), l(j, 1:j - 1))
+    if (.not. (d > pivot_min * a(j, j))) return
+    l(j, j) = sqrt(d)
+    do i = j + 1, 3
+      l(i, j) = (a(i, j) - dot_product(l(i, 1:j - 1), l(j, 1:j - 1))) / l(j, j)
+    end do
+  end do
+  do i = 1, 3
+    x(i) = (b(i) - dot_product(l(i, 1:i - 1), x(1:i - 1))) / l(i, i)
+  end do
+  do i = 3, 1, -1
+    x(i) = (x(i) - dot_product(l(i + 1:3, i), x(i + 1:3))) / l(i, i)
+  end do
+  ok = .true.
+end subroutine maxent_cholesky_solve
+
+! grad N_a = -N_a J^-1 (dh_a - r) / h (A&O eq. 39, beta constant); dh_a is read from and the
+! gradient written to grad(:, a). status = 3 where J is singular.
+subroutine maxent_gradients(k, r, jac, h, nval, grad, status)
+  implicit none
+  integer, intent(in) :: k
+  real(8), intent(in) :: r(3), jac(3, 3), h, nval(k)
+  real(8), intent(inout) :: grad(3, k)
+  integer, intent(inout) :: status
+  real(8) :: jinv(3, 3), e(3)
+  logical :: ok
+  integer :: a, i
+
+  do i = 1, 3
+    e = 0.0d0
+    e(i) = 1.0d0
+    call maxent_cholesky_solve(jac, e, jinv(:, i), ok)
+    if (.not. ok) then
+      status = 3
+      return
+    end if
+  end do
+  do a = 1, k
+    grad(:, a) = -(nval(a) / h) * matmul(jinv, grad(:, a) - r)
+  end do
+end subroutine maxent_gradients

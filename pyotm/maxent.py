@@ -1,0 +1,190 @@
+"""Local maximum-entropy shape functions (Arroyo & Ortiz 2006) at material points.
+
+The formulas, parameters and defaults are in ``docs/maxent.md``; the kernel is
+``fortran/maxent.f90`` (one OpenMP iteration per point).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import _kernels
+from ._threads import using_threads
+
+# Newton on log Z stops when |r|/h <= RESIDUAL_TOL (r = sum_a N_a (x - x_a), the first-order
+# consistency residual), so that sum N_a x_a = x holds to ~1e-13 h; MAX_ITERATIONS bounds it
+# (a point on a face of the hull needs ~35 from a cold start, an interior point ~5).
+RESIDUAL_TOL = 1e-13
+MAX_ITERATIONS = 100
+
+_STATUS = {
+    1: "Newton on log Z did not converge in {it} iterations: the point is outside (or on the "
+       "boundary of) the convex hull of its neighbours, or they are coplanar",
+    2: "the line search of Newton on log Z stalled: the point is outside the convex hull of "
+       "its neighbours, or they are coplanar",
+    3: "the Hessian J of log Z is singular at the solution: the neighbours are coplanar",
+}
+
+
+@dataclass(frozen=True)
+class ShapeFunctions:
+    """Max-ent shape functions at M points as CSR rows, one row a point.
+
+    indptr : (M+1,) np.intc and indices : (nnz,) np.intc, 0-based node ids of each row;
+    values : (nnz,) N_a(x_p);  gradients : (nnz, 3) grad N_a(x_p) [1/m];
+    lam : (M, 3) Lagrange multipliers lambda [1/m] (pass as ``lam0`` to warm-start the next call);
+    iterations : (M,) np.intc, Newton iterations used at each point.
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    values: np.ndarray
+    gradients: np.ndarray
+    lam: np.ndarray
+    iterations: np.ndarray
+
+
+def support_radius(spacing, gamma: float = 1.8, tol0: float = 1e-6):
+    """Radius h sqrt(-ln tol0 / gamma) [m] beyond which the prior exp(-beta |x - x_a|^2) < tol0."""
+    return np.asarray(spacing, dtype=np.float64) * np.sqrt(-np.log(tol0) / gamma)
+
+
+def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(indptr, indices)`` (np.intc) of the nodes within ``radius`` (float or (M,)) of each
+    point, by a scipy cKDTree range search; the nodes of a row are in increasing order."""
+    rows = cKDTree(nodes).query_ball_point(points, radius, return_sorted=True)
+    counts = np.fromiter(map(len, rows), dtype=np.intp, count=len(rows))
+    indptr = np.zeros(len(rows) + 1, dtype=np.intc)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.fromiter((a for row in rows for a in row), dtype=np.intc, count=int(indptr[-1]))
+    return indptr, indices
+
+
+def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=None, lam0=None,
+                    threads=None) -> ShapeFunctions:
+    """Local max-ent shape functions N_a and gradients grad N_a at ``points``.
+
+    N_a(x) = exp(-beta |x - x_a|^2 + lam . (x - x_a)) / Z(x, lam), beta = gamma / h^2, with lam
+    minimising log Z (first-order consistency, sum_a N_a x_a = x), found by Newton's method to
+    |r|/h <= 1e-13; grad N_a = -N_a J^-1 (x - x_a) at constant beta.
+
+    Parameters
+    ----------
+    nodes : (N, 3) float array, nodal positions x_a [m].
+    points : (M, 3) float array, evaluation points x_p [m].
+    spacing : float or (M,) array, nodal spacing h at each point [m], > 0.
+    gamma : float > 0, locality parameter (beta = gamma / h^2); default 1.8 (docs/maxent.md).
+    tol0 : float in (0, 1), prior cut-off: the nodes of a point are those within
+        h sqrt(-ln tol0 / gamma) of it.
+    neighbours : optional CSR ``(indptr (M+1,), indices (nnz,))`` of 0-based node ids per point
+        (e.g. a Verlet list). They are used as given: nodes beyond the support radius are
+        included in the sums (their weight is < tol0), none are added.
+    lam0 : optional (M, 3) warm start for the multipliers [1/m] (``ShapeFunctions.lam`` of a
+        previous call); default zero.
+    threads : optional number of OpenMP threads for this call.
+
+    Returns
+    -------
+    ShapeFunctions (CSR rows, one per point).
+
+    Raises
+    ------
+    ValueError naming the argument, or the index of the point, that is bad: non-finite or
+    wrongly shaped input, spacing or gamma not > 0, tol0 outside (0, 1), a point with fewer
+    than 4 neighbours, or a point where Newton fails (outside the convex hull of its neighbours).
+    """
+    nodes = _coordinates("nodes", nodes)
+    points = _coordinates("points", points)
+    m = len(points)
+    gamma = _positive_scalar("gamma", gamma)
+    tol0 = float(tol0)
+    if not 0.0 < tol0 < 1.0:
+        raise ValueError(f"tol0 must lie in (0, 1), got {tol0!r}")
+    h = _spacing(spacing, m)
+    if neighbours is None:
+        indptr, indices = ball_neighbours(nodes, points, support_radius(h, gamma, tol0))
+    else:
+        indptr, indices = _csr(neighbours, m, len(nodes))
+    counts = np.diff(indptr)
+    few = np.flatnonzero(counts < 4)
+    if few.size:
+        p = int(few[0])
+        raise ValueError(f"point {p} has {int(counts[p])} neighbours (at least 4 non-coplanar "
+                         f"ones are needed; support radius {support_radius(h[p], gamma, tol0):.3g} m)"
+                         f"; {few.size} points have fewer than 4")
+    lam = np.zeros((m, 3)) if lam0 is None else _lam0(lam0, m)
+
+    nnz = len(indices)
+    values = np.empty(nnz)
+    gradients = np.empty((nnz, 3))
+    iterations = np.zeros(m, dtype=np.intc)
+    status = np.zeros(m, dtype=np.intc)
+    with using_threads(threads):
+        _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, indptr, indices, RESIDUAL_TOL,
+                                        MAX_ITERATIONS, lam.T, values, gradients.T, iterations,
+                                        status)
+    failed = np.flatnonzero(status)
+    if failed.size:
+        p = int(failed[0])
+        reason = _STATUS[int(status[p])].format(it=MAX_ITERATIONS)
+        raise ValueError(f"point {p} (x = {points[p].tolist()}): {reason}; "
+                         f"{failed.size} points failed")
+    return ShapeFunctions(indptr, indices, values, gradients, lam, iterations)
+
+
+def _coordinates(name, x):
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 3 or x.shape[0] == 0:
+        raise ValueError(f"{name} must have shape (n, 3) with n >= 1, got {x.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError(f"{name} must be finite; row {int(np.flatnonzero(~np.isfinite(x).all(1))[0])} is not")
+    return x
+
+
+def _positive_scalar(name, value):
+    value = float(value)
+    if not (np.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return value
+
+
+def _spacing(spacing, m):
+    h = np.asarray(spacing, dtype=np.float64)
+    if h.ndim == 0:
+        h = np.full(m, _positive_scalar("spacing", h))
+    elif h.shape != (m,):
+        raise ValueError(f"spacing must be a float or have shape ({m},) like points, got {h.shape}")
+    bad = np.flatnonzero(~(np.isfinite(h) & (h > 0.0)))
+    if bad.size:
+        raise ValueError(f"spacing must be finite and > 0; spacing[{bad[0]}] = {h[bad[0]]!r}")
+    return np.ascontiguousarray(h)
+
+
+def _csr(neighbours, m, n):
+    try:
+        indptr, indices = neighbours
+    except (TypeError, ValueError):
+        raise ValueError("neighbours must be a pair (indptr, indices)") from None
+    indptr = np.ascontiguousarray(indptr, dtype=np.intc)
+    indices = np.ascontiguousarray(indices, dtype=np.intc)
+    if indptr.shape != (m + 1,) or indices.ndim != 1:
+        raise ValueError(f"neighbours: indptr must have shape ({m + 1},) and indices be 1-D, "
+                         f"got {indptr.shape} and {indices.shape}")
+    if indptr[0] != 0 or indptr[-1] != len(indices) or (np.diff(indptr) < 0).any():
+        raise ValueError(f"neighbours: indptr must rise from 0 to len(indices) = {len(indices)}")
+    if indices.size and (indices.min() < 0 or indices.max() >= n):
+        raise ValueError(f"neighbours: indices must lie in [0, {n}), got [{indices.min()}, "
+                         f"{indices.max()}]")
+    return indptr, indices
+
+
+def _lam0(lam0, m):
+    lam = np.array(lam0, dtype=np.float64, order="C", copy=True)
+    if lam.shape != (m, 3):
+        raise ValueError(f"lam0 must have shape ({m}, 3) like points, got {lam.shape}")
+    if not np.isfinite(lam).all():
+        raise ValueError("lam0 must be finite")
+    return lam

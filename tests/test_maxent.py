@@ -1,0 +1,271 @@
+"""Local max-ent shape functions (pyotm.maxent, fortran/maxent.f90): consistency identities,
+derivatives, the boundary (Kronecker-delta) property, the numpy twin, warm starts and errors."""
+
+import numpy as np
+import pytest
+
+from pyotm import maxent
+from reference_maxent import reference_point, reference_shape_functions
+
+H = 1.0e-3  # nodal spacing [m]
+
+
+def lattice(n, h=H):
+    g = np.arange(n) * h
+    return np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+
+
+def row_sums(sf, per_entry):
+    """sum over the nodes of each point of ``per_entry`` ((nnz,) or (nnz, k))."""
+    rows = np.repeat(np.arange(len(sf.indptr) - 1), np.diff(sf.indptr))
+    per_entry = per_entry.reshape(len(rows), -1)
+    return np.stack([np.bincount(rows, per_entry[:, j], minlength=len(sf.indptr) - 1)
+                     for j in range(per_entry.shape[1])], axis=1)
+
+
+@pytest.fixture(scope="module")
+def jittered():
+    """Irregular nodes (a lattice with +-0.2 h jitter) and interior points, variable spacing."""
+    rng = np.random.default_rng(7)
+    nodes = lattice(8) + rng.uniform(-0.2, 0.2, (8**3, 3)) * H
+    points = rng.uniform(2.0, 5.0, (200, 3)) * H
+    spacing = rng.uniform(1.0, 1.3, 200) * H
+    return nodes, points, spacing, maxent.shape_functions(nodes, points, spacing)
+
+
+def test_output_layout(jittered):
+    nodes, points, _, sf = jittered
+    m, nnz = len(points), len(sf.indices)
+    assert sf.indptr.dtype == np.intc and sf.indptr.shape == (m + 1,) and sf.indptr[0] == 0
+    assert sf.indices.dtype == np.intc and sf.indptr[-1] == nnz
+    assert sf.values.shape == (nnz,) and sf.gradients.shape == (nnz, 3)
+    assert sf.lam.shape == (m, 3) and sf.iterations.shape == (m,)
+    assert sf.indices.min() >= 0 and sf.indices.max() < len(nodes)
+
+
+def test_partition_of_unity(jittered):
+    *_, sf = jittered
+    np.testing.assert_allclose(row_sums(sf, sf.values)[:, 0], 1.0, rtol=0, atol=1e-14)
+
+
+def test_linear_reproduction(jittered):
+    nodes, points, _, sf = jittered
+    x = row_sums(sf, sf.values[:, None] * nodes[sf.indices])
+    np.testing.assert_allclose(x, points, rtol=0, atol=1e-12 * H)
+
+
+def test_gradients_sum_to_zero(jittered):
+    *_, sf = jittered
+    np.testing.assert_allclose(row_sums(sf, sf.gradients), 0.0, rtol=0, atol=1e-12 / H)
+
+
+def test_gradient_of_linear_field_is_identity(jittered):
+    nodes, points, _, sf = jittered
+    outer = nodes[sf.indices][:, :, None] * sf.gradients[:, None, :]  # x_a (x) grad N_a
+    identity = row_sums(sf, outer).reshape(-1, 3, 3)
+    np.testing.assert_allclose(identity, np.broadcast_to(np.eye(3), identity.shape), rtol=0,
+                               atol=1e-12)
+
+
+def test_positivity(jittered):
+    *_, sf = jittered
+    assert (sf.values > 0.0).all() and (sf.values < 1.0).all()
+
+
+def test_gradients_match_finite_differences(jittered):
+    """Fourth-order central differences of N (same nodes, same beta) with step eps = 1e-3 h:
+    truncation ~eps^4 and the Newton tolerance / eps ~1e-10 bound the difference."""
+    nodes, points, spacing, _ = jittered
+    points, spacing = points[:20], spacing[:20]
+    sf = maxent.shape_functions(nodes, points, spacing)
+    nb = (sf.indptr, sf.indices)
+    fd = np.empty_like(sf.gradients)
+    for i in range(3):
+        eps = np.zeros(3)
+        eps[i] = 1e-3 * H
+        n = {s: maxent.shape_functions(nodes, points + s * eps, spacing, neighbours=nb).values
+             for s in (-2, -1, 1, 2)}
+        fd[:, i] = (8 * (n[1] - n[-1]) - (n[2] - n[-2])) / (12 * eps[i])
+    scale = np.abs(sf.gradients).max()
+    np.testing.assert_allclose(fd, sf.gradients, rtol=0, atol=1e-8 * scale)
+
+
+def test_matches_numpy_reference(jittered):
+    nodes, points, spacing, sf = jittered
+    indptr, indices, values, gradients, lam, _ = reference_shape_functions(nodes, points, spacing)
+    np.testing.assert_array_equal(sf.indptr, indptr)
+    np.testing.assert_array_equal(sf.indices, indices)
+    np.testing.assert_allclose(sf.values, values, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(sf.gradients, gradients, rtol=0, atol=1e-11 / H)
+    np.testing.assert_allclose(sf.lam, lam, rtol=0, atol=1e-10 / H)
+
+
+def test_rigid_motion_invariance(jittered):
+    """N_a is unchanged and grad N_a rotates under a rotation Q and translation c of everything."""
+    nodes, points, spacing, sf = jittered
+    q, _ = np.linalg.qr(np.random.default_rng(3).normal(size=(3, 3)))
+    c = np.array([0.3, -0.2, 0.7])
+    moved = maxent.shape_functions(nodes @ q.T + c, points @ q.T + c, spacing,
+                                   neighbours=(sf.indptr, sf.indices))
+    np.testing.assert_allclose(moved.values, sf.values, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(moved.gradients, sf.gradients @ q.T, rtol=0, atol=1e-11 / H)
+
+
+# --- Boundary: the Kronecker-delta property -----------------------------------------------
+# The nodes fill the cube [0, 5h]^3. On the boundary of the convex hull the constraint
+# sum_a N_a (x - x_a) = 0 with N_a >= 0 forces N_a = 0 for every node off the face (edge, vertex)
+# containing x, so the shape functions there are the max-ent functions of the face's (edge's)
+# nodes alone (Arroyo & Ortiz 2006, section 3), and N = 1 at a vertex: the interpolation on
+# the boundary depends on the boundary nodes only. Numerically the off-face mass is bounded by
+# |r| <= 1e-13 (its distance to the face is >= h), and the face functions are compared with
+# the 2-D (1-D) twin computed from the face (edge) nodes only.
+
+CUBE = lattice(6)
+
+
+def _row(sf, p):
+    s = slice(sf.indptr[p], sf.indptr[p + 1])
+    return sf.indices[s], sf.values[s], sf.gradients[s]
+
+
+def test_vertex_gets_kronecker_delta():
+    corners = np.array([[0, 0, 0], [5, 5, 5], [5, 0, 5]]) * H
+    sf = maxent.shape_functions(CUBE, corners, H)
+    for p, corner in enumerate(corners):
+        idx, val, _ = _row(sf, p)
+        at = np.flatnonzero(np.all(CUBE[idx] == corner, axis=1))
+        assert len(at) == 1
+        assert abs(val[at[0]] - 1.0) < 1e-12
+        assert np.delete(val, at[0]).sum() < 1e-12
+
+
+@pytest.mark.parametrize("point, fixed", [((1.3, 2.1, 0.0), (2,)), ((2.5, 2.5, 5.0), (2,)),
+                                          ((5.0, 0.7, 3.6), (0,)), ((1.4, 0.0, 0.0), (1, 2)),
+                                          ((5.0, 2.35, 5.0), (0, 2))])
+def test_face_and_edge_reduce_to_lower_dimensional_maxent(point, fixed):
+    x = np.array([point]) * H
+    sf = maxent.shape_functions(CUBE, x, H)
+    idx, val, grad = _row(sf, 0)
+    on = np.all(CUBE[idx][:, fixed] == x[0, fixed], axis=1)
+    assert val[~on].sum() < 1e-12
+    free = [i for i in range(3) if i not in fixed]
+    n_low, grad_low, _, _ = reference_point(CUBE[idx][on][:, free], x[0, free], H, 1.8)
+    np.testing.assert_allclose(val[on], n_low, rtol=0, atol=1e-12)
+    # Tangential derivatives of the face (edge) functions are those of the lower-dimensional ones.
+    np.testing.assert_allclose(grad[on][:, free], grad_low, rtol=0, atol=1e-11 / H)
+
+
+def test_boundary_values_are_rotation_invariant():
+    """A rotated, shifted cube gives the same face values: the result is not an artefact of the
+    face being a coordinate plane (where the off-face coordinates are exact)."""
+    x = np.array([[1.3, 2.1, 0.0], [1.4, 0.0, 0.0], [0.0, 0.0, 0.0]]) * H
+    q, _ = np.linalg.qr(np.random.default_rng(1).normal(size=(3, 3)))
+    c = np.array([0.3, -0.2, 0.7]) * H
+    ref = maxent.shape_functions(CUBE, x, H)
+    moved = maxent.shape_functions(CUBE @ q.T + c, x @ q.T + c, H,
+                                   neighbours=(ref.indptr, ref.indices))
+    np.testing.assert_allclose(moved.values, ref.values, rtol=0, atol=1e-12)
+
+
+# --- Neighbour lists, warm start, threads, copies ------------------------------------------
+
+def test_verlet_superset_is_used_as_given(jittered):
+    """Extra nodes beyond the support radius enter the sums: the result is the twin over the
+    same superset, and differs from the exact-support result only by O(tol0)."""
+    nodes, points, spacing, sf = jittered
+    points, spacing = points[:10], spacing[:10]
+    wide = maxent.ball_neighbours(nodes, points, 1.3 * maxent.support_radius(spacing))
+    sup = maxent.shape_functions(nodes, points, spacing, neighbours=wide)
+    exact = maxent.shape_functions(nodes, points, spacing)
+    for p in range(len(points)):
+        idx, val, grad = _row(sup, p)
+        n_ref, grad_ref, _, _ = reference_point(nodes[idx], points[p], spacing[p], 1.8)
+        np.testing.assert_allclose(val, n_ref, rtol=0, atol=1e-13)
+        np.testing.assert_allclose(grad, grad_ref, rtol=0, atol=1e-11 / H)
+        eidx, eval_, _ = _row(exact, p)
+        assert len(idx) > len(eidx)
+        diff = val.copy()
+        diff[np.searchsorted(idx, eidx)] -= eval_
+        assert 0 < np.abs(diff).max() < 1e-5
+
+
+def test_warm_start_saves_newton_iterations(jittered):
+    nodes, points, spacing, _ = jittered
+    # Interior points and points near a face of the node block (large multipliers).
+    near_face = points.copy()
+    near_face[:, 2] = np.linspace(0.01, 0.2, len(points)) * H
+    x = np.vstack([points, near_face])
+    h = np.concatenate([spacing, spacing])
+    nodes = lattice(8)
+    first = maxent.shape_functions(nodes, x, h)
+    moved = x + 1e-3 * H * np.array([1.0, -0.5, 0.25])
+    cold = maxent.shape_functions(nodes, moved, h)
+    warm = maxent.shape_functions(nodes, moved, h, lam0=first.lam)
+    assert warm.iterations.sum() < 0.75 * cold.iterations.sum()
+    assert (warm.iterations <= cold.iterations).all()
+    np.testing.assert_allclose(warm.values, cold.values, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(warm.gradients, cold.gradients, rtol=0, atol=1e-10 / H)
+
+
+def test_threads_give_identical_results(jittered):
+    nodes, points, spacing, _ = jittered
+    one = maxent.shape_functions(nodes, points, spacing, threads=1)
+    two = maxent.shape_functions(nodes, points, spacing, threads=2)
+    for name in ("indptr", "indices", "values", "gradients", "lam", "iterations"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+
+
+def test_no_array_copies(jittered, no_array_copies):
+    nodes, points, spacing, sf = jittered
+    with no_array_copies():
+        maxent.shape_functions(nodes, points, spacing, neighbours=(sf.indptr, sf.indices),
+                               lam0=sf.lam)
+        maxent.shape_functions(nodes, points, 1.1 * H)
+
+
+# --- Bad input ---------------------------------------------------------------------------
+
+NODES = lattice(5)
+POINTS = np.array([[2.0, 2.1, 1.9], [1.5, 2.5, 2.2]]) * H
+
+
+def _with(array, index, value):
+    array = array.copy()
+    array[index] = value
+    return array
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(nodes=_with(NODES, (3, 1), np.nan)), "nodes"),
+    (dict(points=_with(POINTS, (1, 0), np.inf)), "points"),
+    (dict(nodes=NODES[:, :2]), "nodes"),
+    (dict(points=POINTS.ravel()), "points"),
+    (dict(spacing=0.0), "spacing"),
+    (dict(spacing=np.array([H, -H])), r"spacing\[1\]"),
+    (dict(spacing=np.array([H, H, H])), "spacing"),
+    (dict(spacing=np.nan), "spacing"),
+    (dict(gamma=0.0), "gamma"),
+    (dict(gamma=-1.8), "gamma"),
+    (dict(tol0=0.0), "tol0"),
+    (dict(tol0=1.0), "tol0"),
+    (dict(lam0=np.zeros((3, 3))), "lam0"),
+    (dict(lam0=np.full((2, 3), np.nan)), "lam0"),
+    (dict(neighbours=(np.array([0, 5]), np.arange(5))), "neighbours"),
+    (dict(neighbours=(np.array([0, 5, 10]), np.arange(200, 210))), "neighbours"),
+    (dict(neighbours=(np.array([0, 5, 4]), np.arange(5))), "neighbours"),
+    (dict(neighbours=(np.array([0, 5, 8]), np.arange(8))), "point 1 has 3 neighbours"),
+    (dict(points=np.array([[2.0, 2.0, 2.0], [50.0, 2.0, 2.0]]) * H), "point 1 has 0"),
+    (dict(points=np.array([[2.0, 2.0, 2.0], [2.0, 2.0, -0.3]]) * H), "point 1 .*convex hull"),
+    (dict(points=np.array([[2.0, 2.0, 2.0], [4.0, 4.3, 4.0]]) * H), "point 1 .*convex hull"),
+])
+def test_bad_input_raises(kwargs, match):
+    args = dict(nodes=NODES, points=POINTS, spacing=H)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        maxent.shape_functions(**args)
+
+
+def test_coplanar_neighbours_raise():
+    plane = lattice(6)[lattice(6)[:, 2] == 0.0]
+    with pytest.raises(ValueError, match="point 0 .*coplanar"):
+        maxent.shape_functions(plane, np.array([[2.2, 2.7, 0.0]]) * H, H)
