@@ -25,6 +25,7 @@ kernel_sources = files(
   'fortran/threads.f90',
   'fortran/assembly.f90',
   'fortran/elastic.f90',
+  'fortran/maxent.f90',
 )
 
 kernels_wrapper = custom_target('_kernelsmodule',
