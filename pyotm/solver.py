@@ -58,8 +58,9 @@ class Simulation:
     """Advances a :class:`Problem` in time with the OTM scheme.
 
     State: ``nodes``, ``material_points``, ``shape`` (max-ent functions at the material points),
-    ``neighbourhoods``, ``time`` [s], ``step_count``; energy bookkeeping in ``external_work`` [J].
-    ``timings`` accumulates wall time per phase [s].
+    ``neighbourhoods``, ``time`` [s], ``step_count``. ``energies`` holds the energy balance at the
+    start of the last step (see :meth:`update_nodes`). ``timings`` accumulates wall time per
+    phase [s].
     """
 
     def __init__(self, problem: Problem, threads: int | None = None):
@@ -73,13 +74,16 @@ class Simulation:
         self.neighbourhoods = NodalNeighbourhoods(problem.skin, threads)
         self.time = 0.0
         self.step_count = 0
-        self.external_work = 0.0
+        self.external_work = 0.0  # work of the tractions up to the start of the last step [J]
+        self.energies: dict[str, float] = {}
         self.timings: dict[str, float] = defaultdict(float)
         self._dt_previous = 0.0
         self._lam = None
         self._F_old = np.empty_like(mp.F)
         self._jacobian = np.empty(len(mp))
         self._force_external = np.zeros_like(self.nodes.x)
+        self._force_external_previous = np.zeros_like(self.nodes.x)
+        self._displacement_previous = np.zeros_like(self.nodes.x)
         self.update_neighbourhoods()
         self.update_shape_functions()
         with using_threads(threads):
@@ -112,6 +116,8 @@ class Simulation:
             self.force = np.empty_like(nodes.x)
             assembly.nodal_mass_and_force(self.neighbourhoods, self.shape, mass_weight,
                                           force_weight, mp.stress, nodes.mass, self.force)
+            self._force_external, self._force_external_previous = (self._force_external_previous,
+                                                                   self._force_external)
             self._force_external.fill(0.0)
             for traction in self.problem.tractions:
                 traction.add_nodal_forces(self.time, nodes.x, self._force_external)
@@ -126,16 +132,31 @@ class Simulation:
         The paper prints ``dt_k / 2`` for the acceleration term; that is the first step
         (``dt_-1 = 0``) of the variational scheme, whose discrete Euler-Lagrange equations give
         ``(dt_k + dt_k-1) / 2`` thereafter (central differences; see docs/algorithm.md and
-        tests/test_solver_elastic.py::test_wave_speed).
+        tests/test_solver_elastic.py::test_wave_speed). ``v_k`` is thus the velocity of the
+        interval ``(t_k-1, t_k)``; the velocity at ``t_k`` is ``v_k + dt_k-1 / 2 a_k``, and it
+        gives the kinetic energy of the balance recorded in ``energies`` for time ``t_k``.
         """
         with self._timed("kinematics"):
             nodes = self.nodes
+            self._record_energies()
             v = nodes.v + 0.5 * (dt + self._dt_previous) * self.acceleration
             v[nodes.fixed] = nodes.prescribed_velocity[nodes.fixed]
             displacement = dt * v
-            self.external_work += float(np.sum(self._force_external * displacement))
             nodes.x += displacement
             nodes.v = v
+            self._displacement_previous = displacement
+
+    def _record_energies(self) -> None:
+        """Energy balance at ``t_k``: trapezoidal work of the tractions over the last interval."""
+        self.external_work += 0.5 * float(np.sum((self._force_external + self._force_external_previous)
+                                                 * self._displacement_previous))
+        v_now = self.nodes.v + 0.5 * self._dt_previous * self.acceleration
+        self.energies = {
+            "time": self.time,
+            "kinetic": 0.5 * float(np.sum(self.nodes.mass * np.sum(v_now**2, axis=1))),
+            "internal": self.internal_energy(),
+            "external_work": self.external_work,
+        }
 
     def update_material_points(self) -> None:
         """Lines 4-5: material-point positions, ``F <- dF F`` and ``V <- det(dF) V``."""
@@ -208,10 +229,6 @@ class Simulation:
         c = np.broadcast_to(self.material.wave_speed(mp.internal), (len(mp),))
         intact = ~mp.failed
         return float(self.problem.cfl * np.min(mp.spacing[intact] / c[intact]))
-
-    def kinetic_energy(self) -> float:
-        """``1/2 sum_a m_a |v_a|^2`` [J] with the current lumped masses."""
-        return 0.5 * float(np.sum(self.nodes.mass * np.sum(self.nodes.v ** 2, axis=1)))
 
     def internal_energy(self) -> float:
         """``sum_p V0_p W_p`` [J] over the intact points (W per unit reference volume)."""

@@ -56,9 +56,12 @@ def test_rigid_translation_creates_no_stress_and_conserves_momentum():
 
 
 def test_rigid_rotation_creates_no_spurious_torque():
-    """A spinning free body: internal forces of a symmetric stress exert no torque, so the
-    angular momentum each step carries (sum_a m_a,k x_a,k+1 x v_a,k+1) is conserved to
-    round-off, and so is the linear momentum (zero)."""
+    """A spinning free body. Internal forces of a symmetric stress exert no torque
+    (sum_a x_a (x) grad N_a = I), so each step conserves the angular momentum
+    sum_a m_a,k x_a x v_a to round-off, with the masses lumped on the configuration at t_k; the
+    linear momentum stays zero. Re-lumping the masses on the next configuration changes them by
+    O((omega dt)^2) only, because straight-line steps of a rotating body stretch it that much.
+    The only stress is the physical centrifugal one, of order rho omega^2 L^2."""
     sim = block(centred=True)
     omega = np.array([0.0, 0.0, 50.0])  # rad/s
     sim.nodes.v[:] = np.cross(omega, sim.nodes.x)
@@ -66,11 +69,14 @@ def test_rigid_rotation_creates_no_spurious_torque():
     H0 = sim.angular_momentum()
     scale = np.abs(H0).max()
     for _ in range(40):
-        sim.step()
-        np.testing.assert_allclose(sim.angular_momentum(), H0, rtol=0, atol=1e-12 * scale)
-        np.testing.assert_allclose(sim.linear_momentum(), 0.0, atol=1e-12 * scale)
-    # straight-line steps of a rotating body stretch it by O((omega dt)^2): stress stays tiny
-    assert np.abs(sim.material_points.stress).max() < 1e-6 * STEEL.E
+        sim.compute_nodal_mass_and_forces()
+        H_before = sim.angular_momentum()
+        sim.step()  # recomputes the same masses, then moves the nodes
+        np.testing.assert_allclose(sim.angular_momentum(), H_before, rtol=0, atol=1e-13 * scale)
+        np.testing.assert_allclose(sim.linear_momentum(), 0.0, atol=1e-13 * scale)
+    omega_dt = omega[2] * sim.stable_time_step()
+    np.testing.assert_allclose(sim.angular_momentum(), H0, rtol=0, atol=40 * omega_dt**2 * scale)
+    assert np.abs(sim.material_points.stress).max() < STEEL.density * omega[2] ** 2 * 1.0**2
 
 
 def test_mass_is_conserved():
@@ -122,13 +128,16 @@ def test_energy_of_a_freely_vibrating_block_is_conserved_over_ten_periods():
     X = sim.nodes.x
     # a bending-like mode: transverse velocity varying along x, zero net momentum
     sim.nodes.v[:, 1] = 0.5 * np.cos(np.pi * X[:, 0] / L)
-    sim.compute_nodal_mass_and_forces()
-    E0 = sim.kinetic_energy() + sim.internal_energy()
+    E0 = None
     c = np.sqrt((STEEL.lame_lambda + 2 * STEEL.shear_modulus) / STEEL.density)
     period_bound = 2 * L / (c * np.sqrt(STEEL.shear_modulus / (STEEL.lame_lambda + 2 * STEEL.shear_modulus)))
-    drift = 0.0
+    drift, internal_max = 0.0, 0.0
     while sim.time < 10 * period_bound:
         sim.step()
-        drift = max(drift, abs(sim.kinetic_energy() + sim.internal_energy() - E0) / E0)
+        e = sim.energies  # the balance at the start of the step just taken
+        E = e["kinetic"] + e["internal"]
+        E0 = E if E0 is None else E0
+        drift = max(drift, abs(E - E0) / E0)
+        internal_max = max(internal_max, e["internal"])
     assert drift < 0.01
-    assert sim.internal_energy() > 1e-3 * E0  # the block did deform
+    assert internal_max > 0.3 * E0  # energy did go back and forth between kinetic and strain
