@@ -1,11 +1,13 @@
 """Nodal neighbourhoods of the material points (Algorithm 1, line 9) as Verlet lists.
 
 A material point's list holds every node within ``support + skin`` of it, found with scipy's
-``cKDTree``. The lists stay valid while no node and no material point has moved more than the
-skin allows since the last build: a node that was farther than ``support + skin`` can have come
-within ``support`` only if the sum of the largest nodal and the largest material-point
-displacement exceeds ``skin``. Only then (or when a support radius grows past its skin) are the
-lists rebuilt. The transposed lists (node -> CSR entries) are kept for the race-free nodal gather
+``cKDTree``. The lists stay valid while no node has moved relative to a material point by more
+than the skin allows since the last build: a node that was farther than ``support + skin`` can
+have come within ``support`` only if ``|u_a - u_p| > skin``, and
+``|u_a - u_p| <= max_a |u_a - u_mean| + |u_p - u_mean|`` for any common translation ``u_mean``
+(the mean nodal displacement, so that a body in flight does not trigger rebuilds). Only when
+that bound exceeds what is left of a point's skin (its support radius may grow) are the lists
+rebuilt. The transposed lists (node -> CSR entries) are kept for the race-free nodal gather
 of ``fortran/assembly.f90``.
 """
 
@@ -45,8 +47,10 @@ class NodalNeighbourhoods:
     def _needs_rebuild(self, x_nodes, x_points, support_radius) -> bool:
         if len(x_nodes) != len(self._x_nodes) or len(x_points) != len(self._x_points):
             return True
-        node_move = np.sqrt(np.max(np.sum((x_nodes - self._x_nodes) ** 2, axis=1)))
-        point_move = np.sqrt(np.sum((x_points - self._x_points) ** 2, axis=1))
+        u_nodes = x_nodes - self._x_nodes
+        u_mean = u_nodes.mean(axis=0)
+        node_move = np.sqrt(np.max(np.sum((u_nodes - u_mean) ** 2, axis=1)))
+        point_move = np.sqrt(np.sum((x_points - self._x_points - u_mean) ** 2, axis=1))
         # what is left of each point's skin once the growth of its own support radius is paid for
         slack = self._radius * (1 + self.skin) - support_radius
         return bool(np.any(node_move + point_move > slack))

@@ -34,9 +34,12 @@ def test_skin_never_misses_a_neighbour_under_random_motion(skin):
         # random motion of nodes and points, and slowly growing supports
         x_nodes += rng.normal(scale=0.0015, size=x_nodes.shape)
         x_points += rng.normal(scale=0.0015, size=x_points.shape)
+        drift = rng.normal(scale=0.05, size=3)  # a common translation must not matter
+        x_nodes += drift
+        x_points += drift
         radius *= 1.002
     if skin > 0:
-        assert nb.builds < 60  # the skin saved rebuilds
+        assert nb.builds < 30  # the skin saved rebuilds, despite the large common translation
     else:
         assert nb.builds == 60
 
