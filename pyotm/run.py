@@ -1,0 +1,222 @@
+"""Running a case to the end: time loop, observers, checkpoints, resume, and the run directory.
+
+A :class:`Case` is what a case module (e.g. ``pyotm.cases.cap_problem``) builds from a
+configuration: the :class:`~pyotm.solver.Problem`, the witness node set of eq. (14), the drive
+audit and the experimental reference values. :func:`run_case` advances it and writes, in the run
+directory: ``config.toml`` (the full effective configuration), ``run.log``, ``velocity.csv``,
+``energies.csv``, frames (``frames/*.vtu`` + ``<case>.pvd``), ``checkpoint.npz``,
+``fragments.csv``, ``summary.json`` and the plots of :mod:`pyotm.report`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time as wall_clock
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__, config as configuration, report
+from .errors import SimulationError, UserError
+from .fragments import find_fragments
+from .output.checkpoint import load_checkpoint, save_checkpoint
+from .output.rundir import atomic_write, prepare_run_dir, setup_run_log
+from .output.series import CsvSeries
+from .output.vtk import FrameWriter, material_point_fields, node_fields
+from .assembly import interpolate_to_points
+from .solver import Simulation
+
+log = logging.getLogger("pyotm.run")
+
+CHECKPOINT = "checkpoint.npz"
+CONFIG = "config.toml"
+VELOCITY_COLUMNS = ["t_s", "v_mid_m_per_s"]
+ENERGY_COLUMNS = ["t_s", "kinetic_J", "elastic_J", "plastic_J", "eroded_J", "drive_work_J"]
+
+
+@dataclass
+class Case:
+    """A problem plus what a run of it records and is compared with.
+
+    witness_nodes : node ids of eq. (14); axis : unit vector of the axial velocity [-];
+    reference : experimental values (SI) for the report; audit : the drive audit (or None);
+    parameters : effective parameters of the case, recorded in ``summary.json``.
+    """
+
+    name: str
+    problem: object
+    witness_nodes: np.ndarray
+    axis: np.ndarray
+    reference: dict = field(default_factory=dict)
+    audit: object = None
+    parameters: dict = field(default_factory=dict)
+
+
+def witness_velocity(sim: Simulation, case: Case) -> float:
+    """Eq. (14): momentum-weighted axial velocity of the witness nodes [m/s]."""
+    a = case.witness_nodes
+    m = sim.nodes.mass[a]
+    return float(np.sum(m * (sim.nodes.v[a] @ case.axis)) / np.sum(m))
+
+
+def energy_row(sim: Simulation) -> dict:
+    """Energy balance at the start of the last step [J] (see ``Simulation.energies``)."""
+    e = sim.energies
+    plastic = sim.material_points.internal.get("plastic_work")
+    intact = ~sim.material_points.failed
+    return {"t_s": e["time"], "kinetic_J": e["kinetic"], "elastic_J": e["internal"],
+            "plastic_J": 0.0 if plastic is None else float(np.sum(sim.material_points.volume0[intact]
+                                                                 * plastic[intact])),
+            "eroded_J": sim.eroded_energy, "drive_work_J": e["external_work"]}
+
+
+def run_case(config: dict, build_case, out_dir, *, overwrite: bool = False, resume: bool = False,
+             progress: bool = True) -> dict:
+    """Run the case that ``build_case(config)`` builds; returns the summary (also in summary.json).
+
+    ``resume=True`` continues the run in ``out_dir`` from its checkpoint with its recorded
+    configuration (``config`` then only supplies ``run.threads``).
+    """
+    out = Path(out_dir)
+    if resume:
+        if not (out / CHECKPOINT).is_file():
+            raise UserError(f"cannot resume: {out / CHECKPOINT} does not exist")
+        threads = config["run"]["threads"]
+        config = configuration.validate(configuration.load_toml(out / CONFIG))
+        config["run"]["threads"] = threads
+    else:
+        out = prepare_run_dir(out, overwrite)
+        with atomic_write(out / CONFIG, "w") as handle:
+            handle.write(configuration.to_toml(config))
+    setup_run_log(out)
+    log.info("pyotm %s: %s %s", __version__, "resuming" if resume else "starting", out)
+    case = build_case(config)
+    threads = config["run"]["threads"]
+    sim = Simulation(case.problem, threads=threads)
+    if resume:
+        nodes, mp, t, step, extra = load_checkpoint(out / CHECKPOINT)
+        sim.restore(nodes, mp, t, step, extra)
+        log.info("resumed at step %d, t = %.6e s", step, t)
+    return _time_loop(sim, case, config, out, resume, progress)
+
+
+def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bool, progress: bool) -> dict:
+    t_end = config["run"]["t_end_s"]
+    frame_times = np.linspace(0.0, t_end, config["run"]["frames"] + 1)
+    start_time = sim.time if resumed else None
+    velocity = CsvSeries(out / "velocity.csv", VELOCITY_COLUMNS, resume_from=start_time)
+    energies = CsvSeries(out / "energies.csv", ENERGY_COLUMNS, resume_from=start_time)
+    frames = FrameWriter(out, case.name, resume_from=start_time)
+    next_frame = int(np.searchsorted(frame_times, sim.time, side="right")) if resumed else 0
+    started = wall_clock.perf_counter()
+    last_checkpoint = started
+    steps_at_start = sim.step_count
+    bar = _progress_bar(progress, t_end, sim.time)
+    status, error = "finished", None
+    try:
+        if not resumed:
+            _write_frame(sim, case, frames)
+            next_frame = 1
+            _checkpoint(sim, out)
+        while sim.time < t_end * (1 - 1e-12):
+            t_before = sim.time
+            sim.step()
+            velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": witness_velocity(sim, case)})
+            energies.append(energy_row(sim))
+            if next_frame < len(frame_times) and sim.time >= frame_times[next_frame] * (1 - 1e-12):
+                _write_frame(sim, case, frames)
+                next_frame += 1
+                _checkpoint(sim, out)
+                last_checkpoint = wall_clock.perf_counter()
+            elif wall_clock.perf_counter() - last_checkpoint > config["run"]["checkpoint_interval_s"]:
+                _checkpoint(sim, out)
+                last_checkpoint = wall_clock.perf_counter()
+            bar.update(sim.time - t_before)
+            bar.set_postfix_str(f"step {sim.step_count}, eroded {np.mean(sim.material_points.failed):.1%}")
+    except SimulationError as exc:
+        status, error = "failed", str(exc)
+        log.error("simulation stopped: %s; the last good checkpoint and frames are kept", exc)
+    finally:
+        bar.close()
+        velocity.close()
+        energies.close()
+    wall = wall_clock.perf_counter() - started
+    summary = _summarise(sim, case, config, out, status, error, wall, sim.step_count - steps_at_start)
+    if status == "failed":
+        raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
+    return summary
+
+
+def _progress_bar(enabled: bool, t_end: float, t_start: float):
+    from tqdm import tqdm
+    return tqdm(total=t_end, initial=t_start, disable=not enabled, unit="s", unit_scale=True,
+                bar_format="{l_bar}{bar}| t = {n:.3g}/{total:.3g} s [{elapsed}<{remaining}] {postfix}")
+
+
+def _point_velocity(sim: Simulation) -> np.ndarray:
+    return interpolate_to_points(sim.shape, sim.nodes.v)
+
+
+def _write_frame(sim: Simulation, case: Case, frames: FrameWriter, fragment_id=None) -> None:
+    fields = material_point_fields(sim.material_points, velocity=_point_velocity(sim),
+                                   fragment_id=fragment_id)
+    frames.write(sim.time, sim.material_points, fields, sim.nodes, node_fields(sim.nodes))
+
+
+def _checkpoint(sim: Simulation, out: Path) -> None:
+    save_checkpoint(out / CHECKPOINT, nodes=sim.nodes, material_points=sim.material_points,
+                    time=sim.time, step=sim.step_count, extra=sim.solver_state())
+
+
+def _summarise(sim, case, config, out, status, error, wall, steps) -> dict:
+    mp = sim.material_points
+    fragments = find_fragments(mp.x, mp.volume, mp.failed)
+    fragments.table(out / "fragments.csv")
+    stats = fragments.statistics()
+    if status == "finished":
+        frames = FrameWriter(out, case.name, resume_from=sim.time)
+        _write_frame(sim, case, frames, fragment_id=fragments.labels)
+    total_mass = float(mp.mass.sum())
+    failed_mass = float(mp.mass[mp.failed].sum())
+    discarded_mass = float(mp.mass[sim.discarded].sum())
+    rows = _read_velocity(out / "velocity.csv")
+    summary = {
+        "status": status, "error": error,
+        "v_mid_final_m_per_s": float(rows[-1]) if len(rows) else None,
+        "fragment_radius_mean_mm": stats.get("disk_radius_mean", float("nan")) * 1e3,
+        "fragment_radius_std_mm": stats.get("disk_radius_std", float("nan")) * 1e3,
+        "n_fragments": int(stats.get("n_fragments", len(fragments))),
+        "n_single_point_fragments": int(fragments.n_single),
+        "eroded_mass_fraction": failed_mass / total_mass,
+        "discarded_mass_fraction": discarded_mass / total_mass,
+        "drive_work_J": sim.energies.get("external_work", 0.0),
+        "explosive_energy_J": getattr(case.audit, "explosive_energy", None),
+        "n_nodes": len(sim.nodes), "n_material_points": len(mp),
+        "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": wall,
+        "mp_steps_per_s": len(mp) * steps / wall if wall > 0 else None,
+        "threads": sim.threads, "pyotm_version": __version__,
+        "phase_seconds": dict(sim.timings),
+        "reference": case.reference, "parameters": {"config": config, **case.parameters},
+    }
+    with atomic_write(out / "summary.json", "w") as handle:
+        json.dump(summary, handle, indent=2, default=_json_default)
+    report.make_report(out)
+    log.info("run %s: %s", status, json.dumps({k: summary[k] for k in
+                                                ("v_mid_final_m_per_s", "fragment_radius_mean_mm",
+                                                 "n_fragments", "eroded_mass_fraction")}))
+    return summary
+
+
+def _read_velocity(path: Path) -> np.ndarray:
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return data[:, 1] if data.size else np.empty(0)
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
