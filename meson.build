@@ -23,6 +23,7 @@ add_project_arguments('-fno-math-errno', language: 'fortran')
 # One kernel source per responsibility; they are wrapped together into pyotm._kernels.
 kernel_sources = files(
   'fortran/threads.f90',
+  'fortran/erosion.f90',
 )
 
 kernels_wrapper = custom_target('_kernelsmodule',

@@ -1,0 +1,57 @@
+! Eigenerosion: energy-release rate of every intact material point over its epsilon-ball,
+! eqs. (3)-(4) of Li, Pandolfi & Ortiz (2014).  See docs/eigenerosion.md.
+!
+!   G_p = (C eps / m_p) sum_{q in B_eps(p), q intact} m_q W_q,   m_p = sum_{q in B_eps(p), q intact} m_q
+!
+! W is the incremental free-energy density per unit reference volume [J/m^3], so G is in J/m^2.
+! The candidate list (indptr, indices) of p excludes p itself (p is always in its own ball) and may
+! hold points farther than eps (a Verlet skin): the true distance is tested here.
+
+! Sums of m_q and m_q W_q over the intact candidates q of one point p lying within eps of x_p.
+subroutine ball_sums(m, nnz, p, x, mass, energy_density, failed, indptr, indices, eps2, &
+                     ball_mass, ball_energy)
+  implicit none
+  integer, intent(in) :: m, nnz, p
+  real(8), intent(in) :: x(3, m), mass(m), energy_density(m)
+  integer, intent(in) :: failed(m), indptr(m + 1), indices(nnz)
+  real(8), intent(in) :: eps2
+  real(8), intent(out) :: ball_mass, ball_energy
+  integer :: k, q
+  real(8) :: d(3)
+
+  ball_mass = mass(p)
+  ball_energy = mass(p) * energy_density(p)
+  do k = indptr(p) + 1, indptr(p + 1)
+    q = indices(k) + 1
+    if (failed(q) /= 0) cycle
+    d = x(:, q) - x(:, p)
+    if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) > eps2) cycle
+    ball_mass = ball_mass + mass(q)
+    ball_energy = ball_energy + mass(q) * energy_density(q)
+  end do
+end subroutine ball_sums
+
+! Energy-release rate g(p), eq. (3), of every material point; g = 0 for failed points.
+subroutine energy_release_rate(m, nnz, x, mass, energy_density, failed, indptr, indices, &
+                               c_eps, eps, g)
+  implicit none
+  integer, intent(in) :: m, nnz
+  real(8), intent(in) :: x(3, m), mass(m), energy_density(m)
+  integer, intent(in) :: failed(m), indptr(m + 1), indices(nnz)
+  real(8), intent(in) :: c_eps, eps
+  real(8), intent(inout) :: g(m)
+  integer :: p
+  real(8) :: ball_mass, ball_energy
+
+  !$omp parallel do schedule(static) private(ball_mass, ball_energy)
+  do p = 1, m
+    if (failed(p) /= 0) then
+      g(p) = 0.0d0
+      cycle
+    end if
+    call ball_sums(m, nnz, p, x, mass, energy_density, failed, indptr, indices, eps * eps, &
+                   ball_mass, ball_energy)
+    g(p) = c_eps * ball_energy / ball_mass
+  end do
+  !$omp end parallel do
+end subroutine energy_release_rate

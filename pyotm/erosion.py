@@ -1,0 +1,239 @@
+"""Eigenerosion fracture, eqs. (3)-(5) of Li, Pandolfi & Ortiz (2014); see docs/eigenerosion.md.
+
+A material point p fails (eq. 5) when its energy-release rate over the epsilon-ball, eq. (3),
+
+    G_p = (C eps / m_p) sum_{q in B_eps(p), q intact} m_q W_q,   m_p = sum_{q in B_eps(p), q intact} m_q,
+
+reaches the critical energy-release rate G_c. ``W`` is ``MaterialPoints.energy_density``, the
+incremental free-energy density per unit *reference* volume [J/m^3], so ``G`` is in J/m^2.
+Eroded neighbours are left out of both sums; all points with ``G >= G_c`` on the same state fail
+together. Failed points keep their mass on the nodes until they are connected to no live node
+(``discarded_points``).
+
+Public API: ``Eigenerosion`` (the criterion, with its own ``EpsilonNeighbours`` Verlet list),
+``energy_release_rate`` (the kernel on a given candidate list), ``discarded_points`` and
+``mass_budget`` (mass bookkeeping), and the normalising constants ``C_3D`` and ``C_2D``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import _kernels
+from ._threads import using_threads
+
+#: Normalising constant of eq. (3) in 3-D: eroding an eps-ball at a crack front releases the
+#: energy of the ball, (4/3) pi eps^3 W, and creates the crack area of its diametral disk,
+#: pi eps^2, so G = (4/3) eps W (derivation in docs/eigenerosion.md).
+C_3D = 4.0 / 3.0
+#: The same argument in 2-D (plane strain, per unit thickness): pi eps^2 W / (2 eps).
+C_2D = math.pi / 2.0
+
+
+def _positive(name: str, value) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a finite positive number, got {value!r}")
+    return value
+
+
+def _positions(name: str, x) -> np.ndarray:
+    x = np.asarray(x)
+    if x.ndim != 2 or x.shape[1] != 3 or x.dtype != np.float64 or not x.flags.c_contiguous:
+        raise ValueError(f"{name} must be a C-contiguous float64 array of shape (M, 3), got "
+                         f"shape {x.shape} dtype {x.dtype}")
+    return x
+
+
+def _per_point(name: str, a, m: int, dtype=np.float64) -> np.ndarray:
+    a = np.asarray(a)
+    if a.shape != (m,) or a.dtype != dtype or not a.flags.c_contiguous:
+        raise ValueError(f"{name} must be a C-contiguous {np.dtype(dtype)} array of shape ({m},), "
+                         f"got shape {a.shape} dtype {a.dtype}")
+    return a
+
+
+def _csr(indptr, indices, m: int, n_targets: int, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a 0-based np.intc CSR list with ``m`` rows whose entries index ``n_targets`` items."""
+    indptr = _per_point("indptr", indptr, m + 1, np.intc)
+    indices = np.asarray(indices)
+    if indices.ndim != 1 or indices.dtype != np.intc or not indices.flags.c_contiguous:
+        raise ValueError(f"indices must be a C-contiguous np.intc array of shape (nnz,), got "
+                         f"shape {indices.shape} dtype {indices.dtype}")
+    if indptr[0] != 0 or indptr[-1] != len(indices) or np.any(np.diff(indptr) < 0):
+        raise ValueError(f"indptr must rise from 0 to len(indices)={len(indices)}, got "
+                         f"indptr[0]={indptr[0]}, indptr[-1]={indptr[-1]}")
+    if len(indices) and (indices.min() < 0 or indices.max() >= n_targets):
+        raise ValueError(f"indices must be {what} in [0, {n_targets}), got range "
+                         f"[{indices.min()}, {indices.max()}]")
+    return indptr, indices
+
+
+def pairs_to_csr(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric CSR list (0-based np.intc indptr, indices) of the unordered ``pairs`` (P, 2)."""
+    rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    order = np.argsort(rows, kind="stable")
+    indptr = np.zeros(m + 1, dtype=np.intc)
+    np.cumsum(np.bincount(rows, minlength=m), out=indptr[1:])
+    return indptr, np.ascontiguousarray(cols[order], dtype=np.intc)
+
+
+class EpsilonNeighbours:
+    """Candidate epsilon-neighbours of every material point, reused across steps (Verlet skin).
+
+    The list holds every pair closer than ``epsilon + skin`` at the positions of its last build,
+    and is rebuilt (cKDTree) only when some point has moved more than ``skin / 2`` since then.
+    Any pair now closer than ``epsilon`` was then closer than ``epsilon + skin``, so no neighbour
+    is ever missed; the kernel keeps only the candidates within ``epsilon`` of the current
+    positions. A point's own index is not in its list.
+    """
+
+    def __init__(self, epsilon: float, skin: float):
+        self.epsilon = _positive("epsilon", epsilon)
+        skin = float(skin)
+        if not (math.isfinite(skin) and skin >= 0.0):
+            raise ValueError(f"skin must be a finite non-negative length [m], got {skin!r}")
+        self.skin = skin
+        self.builds = 0
+        self._x_built: np.ndarray | None = None
+        self.indptr = self.indices = None
+
+    def update(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """CSR candidate list (indptr (M+1,), indices (nnz,), np.intc) valid at positions ``x``."""
+        x = _positions("x", x)
+        if self._needs_build(x):
+            pairs = cKDTree(x).query_pairs(self.epsilon + self.skin, output_type="ndarray")
+            self.indptr, self.indices = pairs_to_csr(pairs, len(x))
+            self._x_built = x.copy()
+            self.builds += 1
+        return self.indptr, self.indices
+
+    def _needs_build(self, x: np.ndarray) -> bool:
+        if self._x_built is None or self._x_built.shape != x.shape:
+            return True
+        moved2 = np.einsum("ij,ij->i", x - self._x_built, x - self._x_built)
+        return bool(moved2.max(initial=0.0) > (0.5 * self.skin) ** 2)
+
+
+def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: float,
+                        epsilon: float, threads: int | None = None) -> np.ndarray:
+    """Energy-release rate G (M,) [J/m^2] of every material point, eq. (3); 0 for failed points.
+
+    x (M, 3) current positions [m]; mass (M,) [kg], > 0; energy_density (M,) W per unit reference
+    volume [J/m^3]; failed (M,) bool; indptr, indices: np.intc CSR candidate list of each point's
+    neighbours (excluding itself; candidates farther than ``epsilon`` are ignored); C: normalising
+    constant (``C_3D``); epsilon: radius of the ball [m]. Failed neighbours are left out of both
+    sums of eq. (3)-(4).
+    """
+    x = _positions("x", x)
+    m = len(x)
+    mass = _per_point("mass", mass, m)
+    energy_density = _per_point("energy_density", energy_density, m)
+    failed = _per_point("failed", failed, m, np.bool_)
+    indptr, indices = _csr(indptr, indices, m, m, "material-point indices")
+    C = _positive("C", C)
+    epsilon = _positive("epsilon", epsilon)
+    intact = ~failed
+    if not np.all(mass[intact] > 0.0):
+        raise ValueError(f"mass of intact points must be > 0, got min {mass[intact].min()!r}")
+    g = np.zeros(m)
+    if m == 0:
+        return g
+    if len(indices) == 0:
+        indices = np.zeros(1, dtype=np.intc)  # f2py needs an allocated array; indptr spans none
+    with using_threads(threads):
+        _kernels.energy_release_rate(x.T, mass, energy_density, failed.astype(np.intc), indptr,
+                                     indices, C * epsilon, epsilon, g)
+    return g
+
+
+class Eigenerosion:
+    """Eigenerosion criterion, eqs. (3)-(5): points with G_p >= G_c fail.
+
+    critical_energy_release_rate: G_c [J/m^2]; C: normalising constant of eq. (3) (default
+    ``C_3D`` = 4/3); epsilon: radius of the ball [m] (``from_spacing`` sets it as a multiple of
+    the material-point spacing); skin: Verlet skin of the neighbour list [m] (default 0.3 eps).
+    """
+
+    def __init__(self, critical_energy_release_rate: float, C: float = C_3D, *,
+                 epsilon: float, skin: float | None = None):
+        self.critical_energy_release_rate = _positive("critical_energy_release_rate",
+                                                      critical_energy_release_rate)
+        self.C = _positive("C", C)
+        self.epsilon = _positive("epsilon", epsilon)
+        self.neighbours = EpsilonNeighbours(self.epsilon,
+                                            0.3 * self.epsilon if skin is None else skin)
+        self.last_energy_release_rate: np.ndarray | None = None
+
+    @classmethod
+    def from_spacing(cls, critical_energy_release_rate: float, spacing: float,
+                     epsilon_over_spacing: float = 1.2, C: float = C_3D,
+                     skin: float | None = None) -> "Eigenerosion":
+        """Criterion with epsilon = ``epsilon_over_spacing`` x material-point ``spacing`` [m]."""
+        ratio = _positive("epsilon_over_spacing", epsilon_over_spacing)
+        return cls(critical_energy_release_rate, C,
+                   epsilon=ratio * _positive("spacing", spacing), skin=skin)
+
+    def energy_release_rate(self, x, mass, energy_density, failed,
+                            threads: int | None = None) -> np.ndarray:
+        """G (M,) [J/m^2] of eq. (3) at positions ``x``, via the reusable neighbour list."""
+        indptr, indices = self.neighbours.update(x)
+        return energy_release_rate(x, mass, energy_density, failed, indptr, indices, self.C,
+                                   self.epsilon, threads)
+
+    def update(self, material_points, threads: int | None = None) -> np.ndarray:
+        """Fail every intact point with G >= G_c (eq. 5), all evaluated on the same state.
+
+        Sets ``material_points.failed`` and returns the indices of the newly failed points
+        (sorted). The rates are kept in ``last_energy_release_rate``.
+        """
+        mp = material_points
+        g = self.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed, threads)
+        newly = np.flatnonzero(~mp.failed & (g >= self.critical_energy_release_rate))
+        mp.failed[newly] = True
+        self.last_energy_release_rate = g
+        return newly
+
+
+def discarded_points(indptr, indices, failed, previously_discarded=None) -> np.ndarray:
+    """Failed material points connected to no live node: their mass leaves the nodal mass.
+
+    indptr (M+1,), indices (nnz,): np.intc CSR nodal neighbourhood of every material point (the
+    nodes of its max-ent support); failed (M,) bool. A node is *live* when it lies in the
+    neighbourhood of at least one intact point; a failed point is *connected* when at least one
+    node of its own neighbourhood is live. Returns the mask (M,) of failed, unconnected points,
+    or'ed with ``previously_discarded`` (discarding is final: its mass is booked once for all).
+    """
+    failed = np.asarray(failed)
+    m = len(failed)
+    failed = _per_point("failed", failed, m, np.bool_)
+    indptr, indices = _csr(indptr, indices, m, np.iinfo(np.intc).max, "node indices")
+    counts = np.diff(indptr)
+    n_nodes = int(indices.max()) + 1 if len(indices) else 0
+    live = np.zeros(n_nodes, dtype=bool)
+    live[indices[np.repeat(~failed, counts)]] = True
+    live_per_point = np.bincount(np.repeat(np.arange(m), counts), weights=live[indices],
+                                 minlength=m)
+    discarded = failed & (live_per_point == 0)
+    if previously_discarded is not None:
+        previously_discarded = _per_point("previously_discarded", previously_discarded, m, np.bool_)
+        if np.any(previously_discarded & ~failed):
+            raise ValueError("previously_discarded holds points that are not failed")
+        discarded |= previously_discarded
+    return discarded
+
+
+def mass_budget(mass, failed, discarded) -> dict[str, float]:
+    """Masses [kg] of intact, failed-but-connected and discarded points; they sum to the total."""
+    mass = np.asarray(mass, dtype=np.float64)
+    failed = np.asarray(failed, dtype=bool)
+    discarded = np.asarray(discarded, dtype=bool)
+    if np.any(discarded & ~failed):
+        raise ValueError("discarded holds points that are not failed")
+    return {"intact": float(mass[~failed].sum()),
+            "failed": float(mass[failed & ~discarded].sum()),
+            "discarded": float(mass[discarded].sum())}

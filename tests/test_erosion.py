@@ -1,0 +1,267 @@
+"""Eigenerosion, eqs. (3)-(5): kernel vs numpy twin, Griffith threshold of a uniform bar, boundary
+balls, order independence, Verlet neighbour list, mass bookkeeping."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import reference_erosion as ref
+from pyotm.erosion import (C_3D, Eigenerosion, EpsilonNeighbours, discarded_points,
+                           energy_release_rate, mass_budget)
+from pyotm.state import MaterialPoints
+
+E, G_C, RHO = 193e9, 28_000.0, 8000.0  # 304L, Table 1
+
+
+def lattice(n, h=1e-3):
+    """Cubic lattice of n[0] x n[1] x n[2] material points of spacing h, each of volume h^3."""
+    axes = [np.arange(k) * h for k in n]
+    x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return np.ascontiguousarray(x), np.full(len(x), h**3)
+
+
+def random_cloud(m=600, seed=0):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, 1e-2, (m, 3))
+    mass = rng.uniform(0.5, 1.5, m) * 1e-5
+    w = rng.uniform(0.0, 1e6, m)
+    failed = rng.random(m) < 0.2
+    return x, mass, w, failed
+
+
+# --- kernel -------------------------------------------------------------------------------------
+
+def test_kernel_matches_numpy_twin_and_brute_force():
+    x, mass, w, failed = random_cloud()
+    eps = 1.5e-3
+    nb = EpsilonNeighbours(eps, skin=0.5e-3)
+    indptr, indices = nb.update(x)
+    g = energy_release_rate(x, mass, w, failed, indptr, indices, C_3D, eps)
+    g_twin = ref.energy_release_rate(x, mass, w, failed, indptr, indices, C_3D, eps)
+    g_brute = ref.energy_release_rate_brute_force(x, mass, w, failed, C_3D, eps)
+    assert np.all(g[failed] == 0.0) and np.all(g[~failed] > 0.0)
+    np.testing.assert_allclose(g, g_twin, rtol=1e-14, atol=0.0)
+    np.testing.assert_allclose(g, g_brute, rtol=1e-13, atol=0.0)
+    # The skin holds candidates beyond eps, so the distance filter is actually exercised.
+    d = np.linalg.norm(x[np.repeat(np.arange(len(x)), np.diff(indptr))] - x[indices], axis=1)
+    assert np.any(d > eps)
+
+
+def test_kernel_makes_no_array_copy(no_array_copies):
+    x, mass, w, failed = random_cloud(200)
+    indptr, indices = EpsilonNeighbours(1.5e-3, 0.3e-3).update(x)
+    with no_array_copies():
+        energy_release_rate(x, mass, w, failed, indptr, indices, C_3D, 1.5e-3)
+
+
+def test_kernel_is_independent_of_thread_count():
+    x, mass, w, failed = random_cloud(800, seed=3)
+    indptr, indices = EpsilonNeighbours(1.5e-3, 0.3e-3).update(x)
+    g1 = energy_release_rate(x, mass, w, failed, indptr, indices, C_3D, 1.5e-3, threads=1)
+    g2 = energy_release_rate(x, mass, w, failed, indptr, indices, C_3D, 1.5e-3, threads=2)
+    assert np.array_equal(g1, g2)
+
+
+def test_isolated_points_have_their_own_energy():
+    """An empty ball (no candidates at all) leaves p alone: G = C eps W_p."""
+    x = np.array([[0.0, 0, 0], [1.0, 0, 0]])
+    w = np.array([2.0, 3.0])
+    indptr = np.zeros(3, dtype=np.intc)
+    g = energy_release_rate(x, np.ones(2), w, np.zeros(2, bool), indptr,
+                            np.zeros(0, dtype=np.intc), 1.5, 0.1)
+    np.testing.assert_allclose(g, 1.5 * 0.1 * w, rtol=1e-15)
+
+
+@pytest.mark.parametrize("bad, message", [
+    (dict(C=0.0), "C must be"),
+    (dict(epsilon=-1.0), "epsilon must be"),
+    (dict(mass=np.zeros(4)), "mass of intact points"),
+    (dict(failed=np.zeros(4, dtype=np.intc)), "failed must be"),
+    (dict(indices=np.array([0, 1, 9], dtype=np.intc)), "indices must be"),
+    (dict(indptr=np.array([0, 1, 2, 2, 2], dtype=np.int64)), "indptr must be"),
+    (dict(x=np.zeros((4, 2))), "x must be"),
+])
+def test_kernel_wrapper_rejects_bad_input(bad, message):
+    args = dict(x=np.zeros((4, 3)), mass=np.ones(4), energy_density=np.ones(4),
+                failed=np.zeros(4, bool), indptr=np.array([0, 1, 2, 3, 3], dtype=np.intc),
+                indices=np.array([1, 0, 3], dtype=np.intc), C=C_3D, epsilon=1.0)
+    args.update(bad)
+    with pytest.raises(ValueError, match=message):
+        energy_release_rate(**args)
+
+
+# --- the criterion on known fields --------------------------------------------------------------
+
+def uniaxial_bar(sigma, h=1e-3, n=(24, 6, 6)):
+    """Bar under uniform uniaxial stress sigma: elastic W = sigma^2 / (2E) at every point."""
+    x, v = lattice(n, h)
+    mp = MaterialPoints.undeformed(x, v, RHO, h)
+    mp.energy_density[:] = sigma**2 / (2 * E)
+    return mp
+
+
+def test_uniform_bar_fails_at_griffith_stress_of_eq3():
+    """G = C eps W everywhere, so the bar fails exactly at sigma_c = sqrt(2 E G_c / (C eps))."""
+    h = 1e-3
+    crit = Eigenerosion.from_spacing(G_C, h, epsilon_over_spacing=1.2)
+    sigma_c = math.sqrt(2 * E * G_C / (crit.C * crit.epsilon))
+    below = uniaxial_bar(0.99 * sigma_c, h)
+    assert len(crit.update(below)) == 0 and not below.failed.any()
+    g = crit.last_energy_release_rate
+    # Interior and truncated (boundary) balls alike: the mass-weighted mean of a uniform W is W.
+    np.testing.assert_allclose(g, crit.C * crit.epsilon * below.energy_density, rtol=1e-14)
+    above = uniaxial_bar(1.01 * sigma_c, h)
+    newly = crit.update(above)
+    assert above.failed.all() and np.array_equal(newly, np.arange(len(above)))
+
+
+def test_failed_neighbours_are_left_out_of_the_ball():
+    """Uniform W with a failed (W = 0) plane: neighbours of the plane still see G = C eps W.
+
+    Were the failed points' mass kept in m_p of eq. (4), the points next to the plane would see
+    G = C eps W (6/7) on a cubic lattice with eps = 1.2 h (7 points per ball, one failed).
+    """
+    h = 1e-3
+    x, v = lattice((9, 9, 9), h)
+    failed = np.isclose(x[:, 0], 4 * h)
+    w = np.where(failed, 0.0, 5e5)
+    crit = Eigenerosion.from_spacing(G_C, h, 1.2)
+    g = crit.energy_release_rate(x, RHO * v, w, failed)
+    np.testing.assert_allclose(g[~failed], crit.C * crit.epsilon * 5e5, rtol=1e-14)
+    assert np.all(g[failed] == 0.0)
+
+
+def test_linear_field_interior_and_boundary_balls():
+    """W = a + b x_1: a symmetric interior ball returns C eps W(x_p); a ball truncated by the face
+    x_1 = 0 holds p, its 4 in-face neighbours and 1 inward neighbour: mean = W(x_p) + b h / 6."""
+    h, a, b = 1e-3, 1e6, 2e8
+    x, v = lattice((7, 7, 7), h)
+    w = a + b * x[:, 0]
+    crit = Eigenerosion.from_spacing(G_C, h, 1.2)
+    g = crit.energy_release_rate(x, RHO * v, w, np.zeros(len(x), bool))
+    ce = crit.C * crit.epsilon
+    interior = np.all((x > 0.5 * h) & (x < 5.5 * h), axis=1)
+    np.testing.assert_allclose(g[interior], ce * w[interior], rtol=1e-13)
+    face = np.isclose(x[:, 0], 0.0) & np.all((x[:, 1:] > 0.5 * h) & (x[:, 1:] < 5.5 * h), axis=1)
+    np.testing.assert_allclose(g[face], ce * (w[face] + b * h / 6), rtol=1e-13)
+
+
+def test_failures_do_not_depend_on_point_order():
+    """All points with G >= G_c on one state fail together, whatever the numbering."""
+    h = 1e-3
+    x, v = lattice((10, 8, 6), h)
+    rng = np.random.default_rng(7)
+    mp = MaterialPoints.undeformed(x, v, RHO, h)
+    crit = Eigenerosion.from_spacing(G_C, h, 1.2)
+    w_c = G_C / (crit.C * crit.epsilon)
+    mp.energy_density[:] = w_c * rng.uniform(0.5, 1.5, len(x))
+    mp.failed[rng.random(len(x)) < 0.1] = True
+    perm = rng.permutation(len(x))
+    mq = MaterialPoints.undeformed(x[perm], v[perm], RHO, h)
+    mq.energy_density[:] = mp.energy_density[perm]
+    mq.failed[:] = mp.failed[perm]
+    newly_p = crit.update(mp)
+    newly_q = Eigenerosion.from_spacing(G_C, h, 1.2).update(mq)
+    assert 0 < len(newly_p) < len(x) // 2
+    assert np.array_equal(np.sort(perm[newly_q]), newly_p)
+    assert np.array_equal(mq.failed, mp.failed[perm])
+
+
+def test_update_is_idempotent_and_keeps_failures():
+    mp = uniaxial_bar(0.0)
+    crit = Eigenerosion.from_spacing(G_C, 1e-3, 1.2)
+    mp.failed[5] = True
+    assert len(crit.update(mp)) == 0 and mp.failed.sum() == 1
+
+
+# --- Verlet neighbour list ----------------------------------------------------------------------
+
+def test_verlet_list_never_misses_a_neighbour_and_is_reused():
+    rng = np.random.default_rng(11)
+    x = rng.uniform(0.0, 1e-2, (500, 3))
+    eps, skin = 1.2e-3, 0.4e-3
+    nb = EpsilonNeighbours(eps, skin)
+    reused = 0
+    for step in range(40):
+        builds = nb.builds
+        indptr, indices = nb.update(x)
+        reused += nb.builds == builds
+        rows = np.repeat(np.arange(len(x)), np.diff(indptr))
+        candidates = set(zip(rows.tolist(), indices.tolist()))
+        truth = cKDTree(x).query_pairs(eps)
+        assert all((i, j) in candidates and (j, i) in candidates for i, j in truth), step
+        x = x + rng.normal(0.0, 0.03e-3, x.shape)  # ~0.05 mm a step: a rebuild every few steps
+    assert 10 < reused < 40 and nb.builds > 2
+
+
+def test_verlet_list_rebuilds_past_half_the_skin():
+    x = np.zeros((2, 3))
+    x[1, 0] = 1.0
+    nb = EpsilonNeighbours(1.05, skin=0.2)
+    nb.update(x)
+    x2 = x.copy()
+    x2[1, 0] = 1.0 + 0.099
+    nb.update(x2)
+    assert nb.builds == 1
+    x2[1, 0] = 1.0 + 0.101
+    nb.update(x2)
+    assert nb.builds == 2
+
+
+# --- mass bookkeeping ---------------------------------------------------------------------------
+
+def random_nodal_lists(m=300, n_nodes=120, seed=5, min_nodes=0):
+    rng = np.random.default_rng(seed)
+    counts = rng.integers(min_nodes, 6, m)
+    indptr = np.zeros(m + 1, dtype=np.intc)
+    indptr[1:] = np.cumsum(counts)
+    indices = rng.integers(0, n_nodes, indptr[-1]).astype(np.intc)
+    return indptr, indices, rng
+
+
+def test_discarded_points_match_definition():
+    indptr, indices, rng = random_nodal_lists()
+    failed = rng.random(len(indptr) - 1) < 0.7
+    discarded = discarded_points(indptr, indices, failed)
+    assert np.array_equal(discarded, ref.discarded_points(indptr, indices, failed))
+    assert 0 < discarded.sum() < failed.sum()
+    # A failed point with an empty neighbourhood has no node at all: it is discarded.
+    assert np.all(discarded[failed & (np.diff(indptr) == 0)])
+
+
+def test_mass_is_conserved_through_erosion_and_discarding():
+    """Each point is intact, failed-and-connected, or discarded (exactly one), at every step; the
+    nodal mass (partition of unity) carries intact + failed-connected mass, discarded is booked."""
+    indptr, indices, rng = random_nodal_lists(400, 150, seed=9, min_nodes=1)
+    m = len(indptr) - 1
+    mass = rng.uniform(1.0, 2.0, m)
+    shape = rng.uniform(0.1, 1.0, len(indices))  # max-ent values: positive, sum to 1 per point
+    shape /= np.repeat(np.add.reduceat(shape, indptr[:-1]), np.diff(indptr))
+    failed = np.zeros(m, bool)
+    discarded = np.zeros(m, bool)
+    total = mass.sum()
+    for _ in range(8):
+        failed |= rng.random(m) < 0.15
+        discarded = discarded_points(indptr, indices, failed, discarded)
+        classes = (~failed).astype(int) + (failed & ~discarded) + discarded
+        assert np.all(classes == 1)
+        budget = mass_budget(mass, failed, discarded)
+        assert math.isclose(sum(budget.values()), total, rel_tol=1e-15)
+        on_nodes = ~discarded
+        rows = np.repeat(np.arange(m), np.diff(indptr))
+        nodal_mass = np.bincount(indices, weights=(shape * mass[rows]) * on_nodes[rows])
+        assert math.isclose(nodal_mass.sum() + budget["discarded"], total, rel_tol=1e-13)
+    assert budget["discarded"] > 0 and budget["failed"] > 0
+
+
+def test_discarding_is_final():
+    indptr = np.array([0, 1, 2], dtype=np.intc)
+    indices = np.array([0, 0], dtype=np.intc)  # both points on node 0
+    failed = np.array([True, False])
+    first = np.array([True, False])  # point 0 was discarded earlier (node 0 was dead then)
+    assert not discarded_points(indptr, indices, failed)[0]  # now connected through point 1
+    assert discarded_points(indptr, indices, failed, first)[0]
+    with pytest.raises(ValueError, match="previously_discarded"):
+        discarded_points(indptr, indices, failed, np.array([False, True]))
