@@ -1,0 +1,193 @@
+"""Fragments of an eroded body and their disk-equivalent sizes (paper §4, Campbell et al. 2007).
+
+Every intact material point is a sphere of its own volume, radius (3V/4pi)^(1/3); two points are
+connected when their spheres overlap (distance < sum of radii); a fragment is a connected
+component. Its size is the radius of the disk with its volume V and thickness t,
+r = sqrt(V / (pi t)). The thickness is that of the uniform slab with the same second moment
+across the fragment's mid-surface (a quadratic surface fitted to plate-like fragments, so that
+curvature does not count as thickness): t = sqrt(12 s^2 + h^2), s^2 the volume-weighted variance
+of the point centres' distances to the mid-surface, h^2 the volume-weighted mean of V_p^(2/3)
+(each point stands for a cube of its volume). See docs/fragments.md.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+#: A fragment's mid-surface is fitted as a quadratic (curvature removed) when its in-plane second
+#: moment exceeds this multiple of its through-thickness one and it has at least this many points.
+PLATE_ASPECT = 4.0
+MIN_POINTS_CURVED = 10
+
+
+@dataclass
+class Fragments:
+    """Fragments sorted by volume, largest first.
+
+    labels (M,): fragment index of every material point, -1 for failed points. Per fragment (F,):
+    n_points, volume [m^3], thickness [m], disk_radius [m] (sqrt(volume / (pi thickness))),
+    centroid (F, 3) [m] (volume-weighted), normal (F, 3) (unit, thickness direction at the
+    centroid). Single-point fragments are kept in the arrays, flagged by ``single``, and left
+    out of ``statistics()``.
+    """
+
+    labels: np.ndarray
+    n_points: np.ndarray
+    volume: np.ndarray
+    thickness: np.ndarray
+    disk_radius: np.ndarray
+    centroid: np.ndarray
+    normal: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.volume)
+
+    @property
+    def single(self) -> np.ndarray:
+        """(F,) bool: fragments made of one material point."""
+        return self.n_points == 1
+
+    @property
+    def n_single(self) -> int:
+        return int(self.single.sum())
+
+    def statistics(self) -> dict[str, float]:
+        """Mean and standard deviation of the disk radius [m] over multi-point fragments."""
+        r = self.disk_radius[~self.single]
+        return {"fragments": int(len(r)), "single_point_fragments": self.n_single,
+                "disk_radius_mean": float(r.mean()) if len(r) else math.nan,
+                "disk_radius_std": float(r.std()) if len(r) else math.nan}
+
+    def table(self, path: str | Path | None = None) -> str:
+        """CSV table, one row a fragment (SI units); also written to ``path`` when given."""
+        out = io.StringIO()
+        out.write("fragment,n_points,volume_m3,thickness_m,disk_radius_m,"
+                  "centroid_x_m,centroid_y_m,centroid_z_m\n")
+        for f in range(len(self)):
+            c = self.centroid[f]
+            out.write(f"{f},{self.n_points[f]},{self.volume[f]:.9e},{self.thickness[f]:.9e},"
+                      f"{self.disk_radius[f]:.9e},{c[0]:.9e},{c[1]:.9e},{c[2]:.9e}\n")
+        text = out.getvalue()
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+
+def find_fragments(positions, volumes, failed) -> Fragments:
+    """Fragments of the intact material points (paper §4).
+
+    positions (M, 3) current positions [m]; volumes (M,) current volumes [m^3], > 0 for intact
+    points; failed (M,) bool, eroded points (they belong to no fragment and connect nothing).
+    """
+    x_all = np.asarray(positions, dtype=np.float64)
+    m = len(x_all)
+    if x_all.shape != (m, 3):
+        raise ValueError(f"positions must have shape (M, 3), got {x_all.shape}")
+    v_all = np.asarray(volumes, dtype=np.float64)
+    failed = np.asarray(failed)
+    if v_all.shape != (m,) or failed.shape != (m,) or failed.dtype != np.bool_:
+        raise ValueError(f"volumes (float) and failed (bool) must have shape ({m},), got "
+                         f"{v_all.shape} and {failed.shape} {failed.dtype}")
+    intact = np.flatnonzero(~failed)
+    x, vol = x_all[intact], v_all[intact]
+    if not np.all(np.isfinite(x)) or not np.all(vol > 0.0):
+        raise ValueError("intact points need finite positions and volumes > 0")
+    labels = np.full(m, -1, dtype=np.intp)
+    n_frag, comp = _components(x, vol)
+    n_points = np.bincount(comp, minlength=n_frag)
+    volume = np.bincount(comp, weights=vol, minlength=n_frag)
+    centroid, normal, thickness = _thickness(x, vol, comp, n_points, volume)
+    disk_radius = np.sqrt(volume / (np.pi * thickness))
+    order = np.lexsort((centroid[:, 2], centroid[:, 1], centroid[:, 0], -n_points, -volume))
+    rank = np.empty(n_frag, dtype=np.intp)
+    rank[order] = np.arange(n_frag)
+    labels[intact] = rank[comp]
+    return Fragments(labels=labels, n_points=n_points[order], volume=volume[order],
+                     thickness=thickness[order], disk_radius=disk_radius[order],
+                     centroid=centroid[order], normal=normal[order])
+
+
+def _components(x: np.ndarray, vol: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of the overlap graph of the spheres of volume ``vol``."""
+    n = len(x)
+    if n == 0:
+        return 0, np.zeros(0, dtype=np.intp)
+    radius = np.cbrt(3.0 * vol / (4.0 * np.pi))
+    pairs = cKDTree(x).query_pairs(2.0 * radius.max(), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    d2 = np.einsum("ij,ij->i", x[i] - x[j], x[i] - x[j])
+    keep = d2 < (radius[i] + radius[j]) ** 2
+    graph = coo_matrix((np.ones(keep.sum(), dtype=np.int8), (i[keep], j[keep])), shape=(n, n))
+    n_frag, comp = connected_components(graph, directed=False)
+    return n_frag, comp.astype(np.intp)
+
+
+def _weighted_mean(comp, weight, values, volume):
+    """Per-fragment volume-weighted mean of ``values`` (P,) or (P, k)."""
+    if values.ndim == 1:
+        return np.bincount(comp, weights=weight * values, minlength=len(volume)) / volume
+    return np.stack([_weighted_mean(comp, weight, values[:, k], volume)
+                     for k in range(values.shape[1])], axis=1)
+
+
+def _second_moments(comp, weight, a, volume):
+    """Per-fragment volume-weighted means of a_i a_j, (F, k, k), for a (P, k)."""
+    k = a.shape[1]
+    out = np.empty((len(volume), k, k))
+    for i in range(k):
+        for j in range(i, k):
+            out[:, i, j] = out[:, j, i] = _weighted_mean(comp, weight, a[:, i] * a[:, j], volume)
+    return out
+
+
+def _thickness(x, vol, comp, n_points, volume):
+    """Centroid, thickness direction and slab-equivalent thickness of every fragment."""
+    centroid = _weighted_mean(comp, vol, x, volume)
+    d = x - centroid[comp]
+    cov = _second_moments(comp, vol, d, volume)
+    lam, axes = np.linalg.eigh(cov)                       # ascending: axes[..., 0] is the normal
+    normal = axes[:, :, 0]
+    w = np.einsum("pi,pi->p", d, normal[comp])             # distance to the tangent plane
+    residual = w
+    plate = (n_points >= MIN_POINTS_CURVED) & (lam[:, 1] > PLATE_ASPECT * lam[:, 0])
+    if plate.any():
+        residual = _remove_curvature(d, w, vol, comp, axes, lam, plate, volume)
+    mean = _weighted_mean(comp, vol, residual, volume)
+    s2 = np.maximum(_weighted_mean(comp, vol, residual**2, volume) - mean**2, 0.0)
+    h2 = _weighted_mean(comp, vol, np.cbrt(vol) ** 2, volume)
+    return centroid, normal, np.sqrt(12.0 * s2 + h2)
+
+
+def _remove_curvature(d, w, vol, comp, axes, lam, plate, volume):
+    """Distances to a least-squares quadratic mid-surface w = f(u, v) of every plate fragment.
+
+    (u, v) are the in-plane principal coordinates, scaled by their standard deviations so that
+    the normal equations are well conditioned; the distance is measured along the surface normal.
+    Points of other fragments keep their distance ``w`` to the tangent plane.
+    """
+    pts = plate[comp]
+    residual = w.copy()
+    d, w, vol, comp = d[pts], w[pts], vol[pts], comp[pts]
+    su, sv = np.sqrt(lam[:, 2])[comp], np.sqrt(lam[:, 1])[comp]
+    u = np.einsum("pi,pi->p", d, axes[:, :, 2][comp]) / su
+    v = np.einsum("pi,pi->p", d, axes[:, :, 1][comp]) / sv
+    basis = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)
+    normal_matrix = _second_moments(comp, vol, basis, volume)
+    rhs = _weighted_mean(comp, vol, basis * w[:, None], volume)
+    ev = np.linalg.eigvalsh(normal_matrix[plate])
+    fit = np.flatnonzero(plate)[ev[:, 0] > 1e-10 * ev[:, -1]]
+    coef = np.zeros((len(volume), 6))
+    coef[fit] = np.linalg.solve(normal_matrix[fit], rhs[fit][:, :, None])[:, :, 0]
+    c = coef[comp]
+    slope_u = (c[:, 1] + 2.0 * c[:, 3] * u + c[:, 4] * v) / su
+    slope_v = (c[:, 2] + c[:, 4] * u + 2.0 * c[:, 5] * v) / sv
+    residual[pts] = (w - np.einsum("pk,pk->p", c, basis)) / np.sqrt(1.0 + slope_u**2 + slope_v**2)
+    return residual
