@@ -38,9 +38,9 @@ def test_round_trip_is_bit_identical(tmp_path):
     nodes, mp = make_state()
     mp.energy_density[0] = np.nan
     mp.stress[1, 0, 0] = -0.0
-    extra = {"witness_history": np.linspace(0.0, 1.0, 7), "rng_state": np.arange(4, dtype=np.uint64),
-             "dt": 1.0e-9 / 3.0, "n_fragments": 17, "drive": {"name": "pressure", "p0_Pa": 2.5e9,
-                                                                "times_s": [0.0, 1e-6]},
+    extra = {"witness_history": np.linspace(0.0, 1.0, 7),
+             "rng_state": np.arange(4, dtype=np.uint64), "dt": 1.0e-9 / 3.0, "n_fragments": 17,
+             "drive": {"name": "pressure", "p0_Pa": 2.5e9, "times_s": [0.0, 1e-6]},
              "label": "cap", "done": False, "np_scalar": np.float64(0.1)}
     path = save_checkpoint(tmp_path / "checkpoint.npz", nodes=nodes, material_points=mp,
                            time=1.2345678901234567e-5, step=12345, extra=extra)

@@ -10,6 +10,7 @@ from vtkmodules.util.vtkConstants import VTK_VERTEX
 from vtkmodules.vtkIOImage import vtkPNGReader
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
+from pyotm.errors import UserError
 from pyotm.output import rundir
 from pyotm.output.vtk import (FrameWriter, PvdSeries, material_point_fields, node_fields,
                               read_pvd, von_mises_stress, write_material_points, write_nodes)
@@ -22,7 +23,8 @@ def read_vtu(path):
     reader.Update()
     grid = reader.GetOutput()
     pd = grid.GetPointData()
-    arrays = {pd.GetArrayName(i): vtk_to_numpy(pd.GetArray(i)) for i in range(pd.GetNumberOfArrays())}
+    arrays = {pd.GetArrayName(i): vtk_to_numpy(pd.GetArray(i))
+              for i in range(pd.GetNumberOfArrays())}
     return grid, arrays
 
 
@@ -235,3 +237,13 @@ def test_frames_dir_matches_rundir_cleanup(tmp_path, material_points):
     (tmp_path / "notes.txt").write_text("mine")
     rundir.prepare_run_dir(tmp_path, overwrite=True)
     assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_empty_cloud_and_missing_pvd_on_resume(tmp_path):
+    mp = MaterialPoints.undeformed(np.zeros((0, 3)), np.zeros(0), 7900.0, 1e-3)
+    path = write_material_points(tmp_path / "e.vtu", mp, material_point_fields(mp))
+    grid, arrays = read_vtu(path)
+    assert grid.GetNumberOfPoints() == 0 and arrays["mass"].shape == (0,)
+    assert read_pvd(PvdSeries(tmp_path / "new.pvd").path) == []  # valid before the first frame
+    with pytest.raises(UserError, match="missing.pvd"):
+        PvdSeries(tmp_path / "missing.pvd", resume_from=0.0)

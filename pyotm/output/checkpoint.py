@@ -1,4 +1,4 @@
-"""Restartable checkpoints: the whole state in one ``.npz``, written atomically, read without pickle.
+"""Restartable checkpoints: the whole state in one ``.npz``, written atomically, no pickle.
 
 Layout of the archive (``np.savez``, uncompressed, so arrays round-trip bit for bit):
 

@@ -70,7 +70,7 @@ class CsvSeries:
     def close(self) -> None:
         self._file.close()
 
-    def __enter__(self) -> "CsvSeries":
+    def __enter__(self) -> CsvSeries:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -16,12 +16,13 @@ from pathlib import Path
 
 import numpy as np
 from vtkmodules.util import numpy_support
-from vtkmodules.util.vtkConstants import VTK_VERTEX
+from vtkmodules.util.vtkConstants import VTK_ID_TYPE, VTK_VERTEX
 from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkPoints
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkUnstructuredGrid
 from vtkmodules.vtkIOCore import vtkLZ4DataCompressor, vtkLZMADataCompressor, vtkZLibDataCompressor
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridWriter
 
+from pyotm.errors import UserError
 from pyotm.output.rundir import FRAMES_DIR, atomic_path, atomic_write
 from pyotm.state import MaterialPoints, Nodes
 
@@ -57,7 +58,7 @@ def write_points(path, positions, fields: dict, *, time: float | None = None,
     if compressor not in COMPRESSORS:
         raise ValueError(f"compressor={compressor!r}; valid values: {sorted(COMPRESSORS)}")
     path = Path(path)
-    grid, keep_alive = _point_cloud(positions, fields)
+    grid, keep_alive = _point_cloud(positions, fields)  # keep_alive: the buffers VTK reads
     if time is not None:
         t = vtkDoubleArray()
         t.SetName("TimeValue")
@@ -73,7 +74,6 @@ def write_points(path, positions, fields: dict, *, time: float | None = None,
         writer.SetFileName(str(tmp))
         if writer.Write() != 1:
             raise OSError(f"VTK could not write '{path}'")
-    del keep_alive  # the numpy buffers VTK was reading
     return path
 
 
@@ -86,11 +86,12 @@ def _point_cloud(positions, fields: dict):
     keep_alive = [x]
     points = vtkPoints()
     points.SetData(numpy_support.numpy_to_vtk(x, deep=False))
-    connectivity = np.arange(m, dtype=np.int64)
-    offsets = np.arange(m + 1, dtype=np.int64)
+    # cell p is the vertex at point p: offsets 0..M, connectivity 0..M-1
+    offsets = np.arange(m + 1, dtype=numpy_support.get_numpy_array_type(VTK_ID_TYPE))
+    keep_alive.append(offsets)
     cells = vtkCellArray()
-    cells.SetData(numpy_support.numpy_to_vtkIdTypeArray(offsets, deep=True),
-                  numpy_support.numpy_to_vtkIdTypeArray(connectivity, deep=True))
+    cells.SetData(numpy_support.numpy_to_vtkIdTypeArray(offsets, deep=False),
+                  numpy_support.numpy_to_vtkIdTypeArray(offsets[:-1], deep=False))
     grid = vtkUnstructuredGrid()
     grid.SetPoints(points)
     grid.SetCells(VTK_VERTEX, cells)
@@ -151,16 +152,19 @@ class PvdSeries:
     every ``add``, so a killed run leaves a valid ``.pvd`` listing every finished frame; file
     paths are stored relative to the ``.pvd`` so the run directory can be moved.
 
-    ``resume_from=t`` reads the existing ``.pvd`` and keeps only its entries with time <= t
-    (restart from a checkpoint at time t).
+    A new series writes an empty collection at once.  ``resume_from=t`` reads the existing
+    ``.pvd`` and keeps only its entries with time <= t (restart from a checkpoint at time t).
     """
 
     def __init__(self, path, resume_from: float | None = None):
         self.path = Path(path)
         self.entries: list[tuple[float, str, str]] = []  # (time, dataset, relative file)
         if resume_from is not None:
-            self.entries = [e for e in read_pvd(self.path) if e[0] <= resume_from]
-            self._write()
+            try:
+                self.entries = [e for e in read_pvd(self.path) if e[0] <= resume_from]
+            except (OSError, ET.ParseError) as exc:
+                raise UserError(f"cannot resume frame collection '{self.path}': {exc}") from exc
+        self._write()
 
     @property
     def datasets(self) -> list[str]:
