@@ -10,7 +10,6 @@ from dataclasses import dataclass
 from itertools import permutations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .state import MaterialPoints, Nodes
 
@@ -36,10 +35,11 @@ def tet_volumes(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
 
 
-def nodal_spacing(vertices: np.ndarray) -> np.ndarray:
-    """Distance from every vertex to its nearest other vertex [m]."""
-    dist, _ = cKDTree(vertices).query(vertices, k=2)
-    return dist[:, 1]
+def longest_edge(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
+    """Length of the longest of the 6 edges of each tetrahedron [m]."""
+    x = vertices[tets]
+    pairs = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
+    return np.max([np.linalg.norm(x[:, i] - x[:, j], axis=1) for i, j in pairs], axis=0)
 
 
 def boundary_facets(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
@@ -56,7 +56,10 @@ def from_tetrahedra(vertices, tets, density: float) -> Discretisation:
     """Build the OTM discretisation of a tetrahedral mesh of a body of uniform ``density`` [kg/m^3].
 
     Tetrahedra of negative orientation are reoriented; degenerate ones raise ``ValueError``.
-    The material point spacing ``h_p`` is the mean nearest-neighbour distance of its 4 vertices.
+    The nodal spacing ``h_p`` of a material point is the longest edge of its tetrahedron over
+    sqrt(3): the cell size of a Kuhn-split cube lattice, and, on a layered shell mesh, set by the
+    in-plane spacing rather than by the thinner layers (so that the max-ent support reaches the
+    in-plane neighbours).
     """
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     tets = np.ascontiguousarray(tets, dtype=np.intc)
@@ -73,7 +76,7 @@ def from_tetrahedra(vertices, tets, density: float) -> Discretisation:
     scale = np.ptp(vertices, axis=0).max() ** 3
     if np.any(volume <= 1e-14 * scale):
         raise ValueError(f"tets: {np.count_nonzero(volume <= 1e-14 * scale)} degenerate tetrahedra")
-    spacing = nodal_spacing(vertices)[tets].mean(axis=1)
+    spacing = longest_edge(vertices, tets) / np.sqrt(3.0)
     material_points = MaterialPoints.undeformed(vertices[tets].mean(axis=1), volume, density, spacing)
     return Discretisation(Nodes.at_rest(vertices), material_points, tets,
                           boundary_facets(vertices, tets))

@@ -16,6 +16,7 @@ import numpy as np
 
 from . import assembly, maxent
 from ._threads import using_threads
+from .erosion import discarded_points
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
 from .state import MaterialPoints, Nodes
@@ -76,11 +77,14 @@ class Simulation:
         self.step_count = 0
         self.external_work = 0.0  # work of the tractions up to the start of the last step [J]
         self.energies: dict[str, float] = {}
+        self.eroded_energy = 0.0  # sum of V0 W of the points when they failed [J]
+        self.discarded = np.zeros(len(mp), dtype=bool)  # failed and connected to no node
         self.timings: dict[str, float] = defaultdict(float)
         self._dt_previous = 0.0
-        self._lam = None
+        self._lam = self._lam_previous = None  # max-ent multipliers: now, and the warm start used
         self._F_old = np.empty_like(mp.F)
         self._jacobian = np.empty(len(mp))
+        self._spacing0 = mp.spacing.copy()
         self._force_external = np.zeros_like(self.nodes.x)
         self._force_external_previous = np.zeros_like(self.nodes.x)
         self._displacement_previous = np.zeros_like(self.nodes.x)
@@ -185,22 +189,40 @@ class Simulation:
                                       step=self.step_count, time=self.time, point=p)
 
     def erode(self) -> None:
-        """Lines 7-8: energy-release rates, eq. (3); fail points with ``G_p >= G_c``, eq. (5)."""
+        """Lines 7-8: energy-release rates, eq. (3); fail points with ``G_p >= G_c``, eq. (5).
+
+        A failed point's stress and energy density are zeroed; the energy it held is booked in
+        ``eroded_energy``. Failed points connected to no live node become ``discarded``.
+        """
         if self.problem.erosion is None:
             return
         with self._timed("erosion"):
-            self.problem.erosion.update(self.material_points)
+            mp = self.material_points
+            newly = self.problem.erosion.update(mp, threads=self.threads)
+            self.eroded_energy += float(np.sum(mp.volume0[newly] * mp.energy_density[newly]))
+            mp.stress[newly] = 0.0
+            mp.energy_density[newly] = 0.0
+            nb = self.neighbourhoods
+            self.discarded = discarded_points(nb.indptr, nb.indices, mp.failed, self.discarded)
 
     def update_neighbourhoods(self) -> None:
-        """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed)."""
+        """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed).
+
+        The nodal spacing of a point follows its largest principal stretch,
+        ``h_p = h_p,0 lambda_max(F_p)``, so that a stretched body keeps enough nodes in each
+        max-ent support.
+        """
         with self._timed("neighbours"):
             mp = self.material_points
+            largest_stretch = np.sqrt(np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))[:, -1])
+            np.multiply(self._spacing0, largest_stretch, out=mp.spacing)
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius())
 
     def update_shape_functions(self) -> None:
         """Lines 10-11: max-ent shape functions and gradients at the new positions."""
         with self._timed("shape functions"):
             nb, mp, pb = self.neighbourhoods, self.material_points, self.problem
+            self._lam_previous = self._lam
             try:
                 self.shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
                                                     tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
@@ -211,14 +233,6 @@ class Simulation:
             self._lam = self.shape.lam
 
     # ---------------------------------------------------------------- derived quantities
-    @property
-    def discarded(self) -> np.ndarray:
-        """Failed points connected to no node: their mass is dropped from the nodal mass."""
-        erosion = self.problem.erosion
-        if erosion is None:
-            return np.zeros(len(self.material_points), dtype=bool)
-        return erosion.discarded_points(self.material_points, self.neighbourhoods)
-
     def support_radius(self) -> np.ndarray:
         """Max-ent support radius ``h sqrt(-ln tol0 / gamma)`` of each material point [m]."""
         return self.material_points.spacing * np.sqrt(-np.log(self.problem.tol0) / self.problem.gamma)
@@ -240,6 +254,35 @@ class Simulation:
 
     def angular_momentum(self) -> np.ndarray:
         return np.sum(np.cross(self.nodes.x, self.nodes.mass[:, None] * self.nodes.v), axis=0)
+
+    # ---------------------------------------------------------------- checkpoint and restart
+    def solver_state(self) -> dict:
+        """Everything beyond nodes and material points that the next step depends on.
+
+        The max-ent multipliers are saved as the warm start of the last shape-function update, so
+        that :meth:`restore` recomputes bitwise the same shape functions.
+        """
+        return {"dt_previous": self._dt_previous, "lam0": self._lam_previous, "external_work": self.external_work,
+                "force_external": self._force_external, "displacement_previous": self._displacement_previous,
+                "eroded_energy": self.eroded_energy, "discarded": self.discarded}
+
+    def restore(self, nodes: Nodes, material_points: MaterialPoints, time: float, step: int,
+                state: dict) -> None:
+        """Continue from a checkpoint: the state written by :meth:`solver_state` at ``time``."""
+        if len(nodes) != len(self.nodes) or len(material_points) != len(self.material_points):
+            raise ValueError("the checkpoint does not belong to this problem (sizes differ)")
+        self.nodes, self.material_points = nodes, material_points
+        self.problem.nodes, self.problem.material_points = nodes, material_points
+        self.time, self.step_count = float(time), int(step)
+        self._dt_previous = float(state["dt_previous"])
+        self._lam = state.get("lam0")
+        self.external_work = float(state["external_work"])
+        self._force_external = np.ascontiguousarray(state["force_external"])
+        self._displacement_previous = np.ascontiguousarray(state["displacement_previous"])
+        self.eroded_energy = float(state["eroded_energy"])
+        self.discarded = np.ascontiguousarray(state["discarded"])
+        self.update_neighbourhoods()
+        self.update_shape_functions()
 
     @contextmanager
     def _timed(self, phase: str):

@@ -1,0 +1,84 @@
+"""The Campbell spherical-cap fragmentation case (paper §3-4) assembled from a configuration.
+
+Geometry and the drive come from :mod:`pyotm.cases.spherical_cap` and :mod:`pyotm.drive`, the
+material is :class:`pyotm.material.Steel304L`, fracture is :class:`pyotm.erosion.Eigenerosion`.
+Seizing contact between fragments needs nothing here: nodes shared by fragments that touch
+cancel their relative momentum (paper §2).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..drive import audit_drive
+from ..erosion import Eigenerosion
+from ..errors import UserError
+from ..material import Steel304L
+from ..material.steel import PARAMETERS as MATERIAL_PARAMETERS
+from ..run import Case
+from ..solver import Problem
+from .spherical_cap import CapGeometry
+
+#: Campbell et al. (2007), as quoted by the paper and shared/design/VALIDATION.md (SI units).
+REFERENCE = {
+    "terminal_velocity_m_per_s": 1800.0,
+    "fragment_radius_mean_m": 6.95e-3,
+    "fragment_radius_std_m": 2.47e-3,
+    "paper_fragment_radius_mean_m": 6.36e-3,
+    "paper_fragment_radius_std_m": 2.01e-3,
+    "paper_eroded_mass_fraction": 0.40,
+}
+
+
+def material_point_spacing(x: np.ndarray) -> float:
+    """Mean distance from a material point to its nearest neighbour [m]."""
+    return float(np.mean(cKDTree(x).query(x, k=2)[0][:, 1]))
+
+
+def _user(section: str, build):
+    """Run ``build``; a ValueError (bad parameter) becomes a UserError naming the section."""
+    try:
+        return build()
+    except ValueError as error:
+        raise UserError(f"[{section}] {error}") from None
+
+
+def build(config: dict) -> Case:
+    """The cap :class:`~pyotm.run.Case` of a validated configuration (``pyotm.config``)."""
+    g, res, ero, sol = config["geometry"], config["resolution"], config["erosion"], config["solver"]
+    geometry = _user("geometry", lambda: CapGeometry(
+        radius_of_curvature=g["radius_of_curvature_m"], in_plane_radius=g["in_plane_radius_m"],
+        thickness=g["thickness_m"], surface=g["surface"]))
+    material = _user("material", lambda: Steel304L(**config["material"]))
+    preset = None if res["spacing_m"] is not None and res["layers"] is not None else res["preset"]
+    disc = _user("resolution", lambda: geometry.build(preset, spacing=res["spacing_m"],
+                                                      layers=res["layers"], density=material.density))
+    drive_parameters = {k: v for k, v in config["drive"].items() if k != "mode"}
+    drive = _user("drive", lambda: geometry.pressure_drive(disc, config["drive"]["mode"],
+                                                           **drive_parameters))
+    spacing = material_point_spacing(disc.material_points.x)
+    erosion = None
+    if ero["enabled"]:
+        erosion = _user("erosion", lambda: Eigenerosion.from_spacing(
+            material.G_c, spacing, ero["epsilon_over_spacing"], ero["C"]))
+    problem = _user("solver", lambda: Problem(disc.nodes, disc.material_points, material,
+                                              tractions=[drive], erosion=erosion, **sol))
+    audit = audit_drive(drive, disc.nodes.x, material.density, geometry.thickness,
+                        t_end=config["run"]["t_end_s"])
+    parameters = {
+        "material": {name: getattr(material, name) for name in MATERIAL_PARAMETERS},
+        "drive": {"mode": config["drive"]["mode"], **vars(drive.law)},
+        "erosion": None if erosion is None else {"C": erosion.C, "epsilon_m": erosion.epsilon,
+                                                 "G_c_N_per_m": erosion.critical_energy_release_rate},
+        "material_point_spacing_m": spacing,
+        "mesh_volume_m3": float(disc.material_points.volume0.sum()),
+        "analytic_volume_m3": geometry.volume(),
+        "drive_audit": {"total_impulse_N_s": audit.total_impulse,
+                        "rigid_impulse_kinetic_energy_J": audit.kinetic_energy,
+                        "energy_ratio_to_explosive": audit.energy_ratio,
+                        "exceeds_explosive_energy": audit.exceeds_explosive_energy},
+    }
+    return Case(name="cap", problem=problem, witness_nodes=geometry.witness_nodes(disc),
+                axis=np.array([0.0, 0.0, 1.0]), reference=REFERENCE, audit=audit,
+                parameters=parameters)

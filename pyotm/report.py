@@ -1,0 +1,122 @@
+"""Plots and a short text report of a run directory, finished or partial (``pyotm report DIR``).
+
+Reads ``velocity.csv``, ``energies.csv``, ``fragments.csv`` and ``summary.json`` where present and
+writes ``velocity.png`` (witness velocity, eq. 14, against the measured terminal velocity),
+``fragments.png`` (disk-radius histogram against the experimental mean +- std), ``energies.png``
+(energy budget over time) and ``report.txt``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .errors import UserError  # noqa: E402
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray] | None:
+    if not path.is_file():
+        return None
+    with path.open() as handle:
+        header = handle.readline().strip().split(",")
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    if data.size == 0:
+        return None
+    return {name: data[:, i] for i, name in enumerate(header)}
+
+
+def energy_balance_error(energies: dict[str, np.ndarray]) -> np.ndarray:
+    """(kinetic + elastic + plastic + eroded - drive work) / max(drive work) at each time [-]."""
+    total = energies["kinetic_J"] + energies["elastic_J"] + energies["plastic_J"] + energies["eroded_J"]
+    scale = max(np.max(np.abs(energies["drive_work_J"])), 1e-300)
+    return (total - energies["drive_work_J"]) / scale
+
+
+def make_report(run_dir) -> Path:
+    """Write the plots and ``report.txt`` of ``run_dir``; returns the path of the report."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise UserError(f"run directory {run_dir} does not exist")
+    summary_path = run_dir / "summary.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    reference = summary.get("reference", {})
+    velocity = _read_csv(run_dir / "velocity.csv")
+    energies = _read_csv(run_dir / "energies.csv")
+    fragments = _read_csv(run_dir / "fragments.csv")
+    if velocity is None and energies is None:
+        raise UserError(f"{run_dir} holds no velocity.csv or energies.csv: not a pyotm run directory")
+    lines = [f"pyotm run {run_dir}", f"status: {summary.get('status', 'partial (no summary.json)')}"]
+    if velocity is not None:
+        _plot_velocity(run_dir / "velocity.png", velocity, reference)
+        lines.append(f"witness velocity at t = {velocity['t_s'][-1] * 1e6:.2f} us: "
+                     f"{velocity['v_mid_m_per_s'][-1]:.1f} m/s (measured terminal "
+                     f"{reference.get('terminal_velocity_m_per_s', float('nan')):.0f} m/s)")
+    if energies is not None:
+        _plot_energies(run_dir / "energies.png", energies)
+        error = energy_balance_error(energies)
+        lines.append(f"drive work {energies['drive_work_J'][-1]:.4g} J; energy balance error "
+                     f"{error[-1]:+.2%} at the end, max |error| {np.max(np.abs(error)):.2%}")
+    if fragments is not None:
+        radius = fragments["disk_radius_m"][fragments["n_points"] > 1]
+        _plot_fragments(run_dir / "fragments.png", radius, reference)
+        if len(radius):
+            lines.append(f"fragments (more than one point): {len(radius)}, disk radius "
+                         f"{radius.mean() * 1e3:.2f} +- {radius.std() * 1e3:.2f} mm (experiment "
+                         f"{reference.get('fragment_radius_mean_m', float('nan')) * 1e3:.2f} +- "
+                         f"{reference.get('fragment_radius_std_m', float('nan')) * 1e3:.2f} mm)")
+    for key in ("eroded_mass_fraction", "discarded_mass_fraction", "n_material_points", "n_steps",
+                "wall_time_s", "mp_steps_per_s"):
+        if summary.get(key) is not None:
+            lines.append(f"{key}: {summary[key]:.4g}")
+    path = run_dir / "report.txt"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _plot_velocity(path, velocity, reference):
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(velocity["t_s"] * 1e6, velocity["v_mid_m_per_s"] / 1e3, label="pyotm, eq. (14)")
+    if "terminal_velocity_m_per_s" in reference:
+        ax.axhline(reference["terminal_velocity_m_per_s"] / 1e3, color="k", ls="--",
+                   label="measured terminal velocity")
+    ax.set(xlabel="time [µs]", ylabel="witness axial velocity [km/s]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_energies(path, energies):
+    fig, ax = plt.subplots(figsize=(6, 4))
+    t = energies["t_s"] * 1e6
+    for key, label in (("kinetic_J", "kinetic"), ("elastic_J", "stored (material W)"),
+                       ("plastic_J", "plastic work"), ("eroded_J", "eroded"),
+                       ("drive_work_J", "drive work")):
+        ax.plot(t, energies[key] / 1e3, label=label)
+    ax.set(xlabel="time [µs]", ylabel="energy [kJ]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _plot_fragments(path, radius, reference):
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if len(radius):
+        ax.hist(radius * 1e3, bins=max(5, min(40, len(radius) // 3)), color="C0", alpha=0.8,
+                label=f"pyotm ({len(radius)} fragments)")
+    if "fragment_radius_mean_m" in reference:
+        mean, std = reference["fragment_radius_mean_m"] * 1e3, reference["fragment_radius_std_m"] * 1e3
+        ax.axvline(mean, color="k", label="experiment mean")
+        ax.axvspan(mean - std, mean + std, color="k", alpha=0.15, label="experiment ± std")
+    ax.set(xlabel="fragment disk radius [mm]", ylabel="count")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
