@@ -23,6 +23,8 @@ add_project_arguments('-fno-math-errno', language: 'fortran')
 # One kernel source per responsibility; they are wrapped together into pyotm._kernels.
 kernel_sources = files(
   'fortran/threads.f90',
+  'fortran/tensor_utils.f90',
+  'fortran/viscoplastic.f90',
 )
 
 kernels_wrapper = custom_target('_kernelsmodule',
