@@ -27,6 +27,8 @@ kernel_sources = files(
   'fortran/elastic.f90',
   'fortran/maxent.f90',
   'fortran/erosion.f90',
+  'fortran/tensor_utils.f90',
+  'fortran/viscoplastic.f90',
 )
 
 kernels_wrapper = custom_target('_kernelsmodule',

@@ -7,5 +7,6 @@ stress [Pa] and the incremental free-energy density W [J/m^3 of reference volume
 """
 
 from .elastic import NeoHookean
+from .steel import Steel304L, drive_point
 
-__all__ = ["NeoHookean"]
+__all__ = ["NeoHookean", "Steel304L", "drive_point"]
