@@ -186,6 +186,16 @@ def read_png(path):
     return vtk_to_numpy(image.GetPointData().GetScalars()).reshape(ny, nx, -1)[..., :3]
 
 
+def _offscreen():
+    from pyotm.output.render import offscreen_rendering_available
+    return offscreen_rendering_available()
+
+
+needs_opengl = pytest.mark.skipif(not _offscreen(), reason="no display, libEGL or libOSMesa "
+                                  "(docs/output.md says what to install)")
+
+
+@needs_opengl
 def test_render_headless_png_shows_spheres_of_their_radius(tmp_path):
     from pyotm.output.render import qualitative_palette, render_points_png
 
@@ -211,6 +221,7 @@ def test_render_headless_png_shows_spheres_of_their_radius(tmp_path):
         assert np.dot(brightest / np.linalg.norm(brightest), direction) > 0.99
 
 
+@needs_opengl
 def test_render_continuous_scalars_and_inputs(tmp_path):
     from pyotm.output.render import cool_to_warm_table, render_points_png
 

@@ -8,6 +8,7 @@ host (Debian: ``libegl1 libegl-mesa0 libgl1-mesa-dri``), see docs/output.md.
 
 from __future__ import annotations
 
+import ctypes.util
 import os
 from pathlib import Path
 
@@ -124,8 +125,21 @@ def _frame_points(camera, x, r, view_direction, view_up, size) -> None:
     camera.SetParallelScale(0.5 * 1.05 * max(hi_v - lo_v, (hi_u - lo_u) / aspect))
 
 
+def offscreen_rendering_available() -> bool:
+    """Whether VTK can find an OpenGL context here: an X/Wayland display, or libEGL / libOSMesa.
+
+    Without one VTK cannot render (and may abort rather than raise), so callers (the CLI) check
+    first and skip the PNGs with a warning.
+    """
+    return _has_display() or any(ctypes.util.find_library(lib) for lib in ("EGL", "OSMesa"))
+
+
+def _has_display() -> bool:
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def _offscreen_window(size) -> vtkRenderWindow:
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    if not _has_display():
         os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
     window = vtkRenderWindow()
     window.SetOffScreenRendering(1)

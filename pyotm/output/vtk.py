@@ -1,10 +1,12 @@
 """ParaView-ready VTK frames: point clouds as compressed binary ``.vtu`` files and a ``.pvd`` index.
 
 Each frame is a ``vtkUnstructuredGrid`` with one ``VTK_VERTEX`` cell per point, written by
-``vtkXMLUnstructuredGridWriter`` in *appended raw binary* mode, zlib (or lz4/lzma) compressed,
-64-bit block headers.  Point-data arrays: a scalar field is ``(M,)``, a vector ``(M, 3)``, a
-tensor ``(M, 3, 3)`` is written as 9 components in row-major order (xx, xy, xz, yx, ...: the
-order ParaView expects), a bool array as uint8 (0/1).  Arrays are handed to VTK through
+``vtkXMLUnstructuredGridWriter`` in *appended raw binary* mode, 64-bit block headers, compressed
+with lz4 by default (about 10x faster than zlib for files ~15% larger, see
+benchmarks/results/output.md; ``compressor="zlib"`` for readers older than VTK 8.1 / ParaView
+5.5).  Point-data arrays: a scalar field is ``(M,)``, a vector ``(M, 3)``, a tensor ``(M, 3, 3)``
+is written as 9 components in row-major order (xx, xy, xz, yx, ...: the order ParaView expects),
+a bool array as uint8 (0/1).  Arrays are handed to VTK through
 ``numpy_support`` without Python loops and, when already C-contiguous, without copies.
 """
 
@@ -31,7 +33,7 @@ COMPRESSORS = {"zlib": vtkZLibDataCompressor, "lz4": vtkLZ4DataCompressor,
 
 
 def write_material_points(path, mp: MaterialPoints, fields: dict, *, time: float | None = None,
-                          compressor: str = "zlib") -> Path:
+                          compressor: str = "lz4") -> Path:
     """Write the material points at ``mp.x`` with point data ``fields`` to the ``.vtu`` ``path``.
 
     ``material_point_fields(mp, ...)`` builds the standard set of fields.
@@ -40,7 +42,7 @@ def write_material_points(path, mp: MaterialPoints, fields: dict, *, time: float
 
 
 def write_nodes(path, nodes: Nodes, fields: dict, *, time: float | None = None,
-                compressor: str = "zlib") -> Path:
+                compressor: str = "lz4") -> Path:
     """Write the nodes at ``nodes.x`` with point data ``fields`` to the ``.vtu`` ``path``.
 
     ``node_fields(nodes)`` builds the standard set of fields.
@@ -49,7 +51,7 @@ def write_nodes(path, nodes: Nodes, fields: dict, *, time: float | None = None,
 
 
 def write_points(path, positions, fields: dict, *, time: float | None = None,
-                 compressor: str = "zlib") -> Path:
+                 compressor: str = "lz4") -> Path:
     """Write a point cloud ``positions (M, 3)`` [m] with point data ``fields`` to ``path``.
 
     ``time`` [s], if given, is stored as the field-data array ``TimeValue`` (read by ParaView).
@@ -204,7 +206,7 @@ class FrameWriter:
     """
 
     def __init__(self, run_dir, name: str, *, resume_from: float | None = None,
-                 compressor: str = "zlib"):
+                 compressor: str = "lz4"):
         self.run_dir = Path(run_dir)
         self.name = name
         self.compressor = compressor
