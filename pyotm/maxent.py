@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import _kernels
-from ._threads import using_threads
+from ._threads import max_threads, using_threads
 
 # Newton on log Z stops when |r|/h <= RESIDUAL_TOL (r = sum_a N_a (x - x_a), the first-order
 # consistency residual), so that sum N_a x_a = x holds to ~1e-13 h; MAX_ITERATIONS bounds it
@@ -52,10 +52,11 @@ def support_radius(spacing, gamma: float = 1.8, tol0: float = 1e-6):
     return np.asarray(spacing, dtype=np.float64) * np.sqrt(-np.log(tol0) / gamma)
 
 
-def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
+def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius, workers: int = 1
+                    ) -> tuple[np.ndarray, np.ndarray]:
     """CSR ``(indptr, indices)`` (np.intc) of the nodes within ``radius`` (float or (M,)) of each
-    point, by a scipy cKDTree range search; the nodes of a row are in increasing order."""
-    rows = cKDTree(nodes).query_ball_point(points, radius, return_sorted=True)
+    point, by a scipy cKDTree range search on ``workers`` threads; rows in increasing node order."""
+    rows = cKDTree(nodes).query_ball_point(points, radius, return_sorted=True, workers=workers)
     counts = np.fromiter(map(len, rows), dtype=np.intp, count=len(rows))
     indptr = np.zeros(len(rows) + 1, dtype=np.intc)
     np.cumsum(counts, out=indptr[1:])
@@ -84,7 +85,8 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         included in the sums (their weight is < tol0), none are added.
     lam0 : optional (M, 3) warm start for the multipliers [1/m] (``ShapeFunctions.lam`` of a
         previous call); default zero.
-    threads : optional number of OpenMP threads for this call.
+    threads : optional number of OpenMP threads for this call (and of kd-tree workers); default
+        the current OpenMP setting.
 
     Returns
     -------
@@ -104,25 +106,19 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
     if not 0.0 < tol0 < 1.0:
         raise ValueError(f"tol0 must lie in (0, 1), got {tol0!r}")
     h = _spacing(spacing, m)
-    if neighbours is None:
-        indptr, indices = ball_neighbours(nodes, points, support_radius(h, gamma, tol0))
-    else:
-        indptr, indices = _csr(neighbours, m, len(nodes))
-    counts = np.diff(indptr)
-    few = np.flatnonzero(counts < 4)
-    if few.size:
-        p = int(few[0])
-        raise ValueError(f"point {p} has {int(counts[p])} neighbours (at least 4 non-coplanar "
-                         f"ones are needed; support radius {support_radius(h[p], gamma, tol0):.3g} m)"
-                         f"; {few.size} points have fewer than 4")
     lam = np.zeros((m, 3)) if lam0 is None else _lam0(lam0, m)
-
-    nnz = len(indices)
-    values = np.empty(nnz)
-    gradients = np.empty((nnz, 3))
-    iterations = np.zeros(m, dtype=np.intc)
-    status = np.zeros(m, dtype=np.intc)
     with using_threads(threads):
+        if neighbours is None:
+            indptr, indices = ball_neighbours(nodes, points, support_radius(h, gamma, tol0),
+                                              workers=max_threads())
+        else:
+            indptr, indices = _csr(neighbours, m, len(nodes))
+        _check_neighbour_counts(indptr, support_radius(h, gamma, tol0))
+        nnz = len(indices)
+        values = np.empty(nnz)
+        gradients = np.empty((nnz, 3))
+        iterations = np.zeros(m, dtype=np.intc)
+        status = np.zeros(m, dtype=np.intc)
         _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, indptr, indices, RESIDUAL_TOL,
                                         MAX_ITERATIONS, lam.T, values, gradients.T, iterations,
                                         status)
@@ -133,6 +129,16 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         raise ValueError(f"point {p} (x = {points[p].tolist()}): {reason}; "
                          f"{failed.size} points failed")
     return ShapeFunctions(indptr, indices, values, gradients, lam, iterations)
+
+
+def _check_neighbour_counts(indptr, radius):
+    counts = np.diff(indptr)
+    few = np.flatnonzero(counts < 4)
+    if few.size:
+        p = int(few[0])
+        raise ValueError(f"point {p} has {int(counts[p])} neighbours (at least 4 non-coplanar "
+                         f"ones are needed; support radius {radius[p]:.3g} m); {few.size} points "
+                         f"have fewer than 4")
 
 
 def _coordinates(name, x):

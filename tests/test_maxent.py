@@ -269,3 +269,9 @@ def test_coplanar_neighbours_raise():
     plane = lattice(6)[lattice(6)[:, 2] == 0.0]
     with pytest.raises(ValueError, match="point 0 .*coplanar"):
         maxent.shape_functions(plane, np.array([[2.2, 2.7, 0.0]]) * H, H)
+
+
+@pytest.mark.parametrize("threads", [0, -1, 1.5])
+def test_bad_threads_raise(threads):
+    with pytest.raises(ValueError, match="threads"):
+        maxent.shape_functions(NODES, POINTS, H, threads=threads)
