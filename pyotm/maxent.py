@@ -7,6 +7,7 @@ The formulas, parameters and defaults are in ``docs/maxent.md``; the kernel is
 from __future__ import annotations
 
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -16,7 +17,8 @@ from ._threads import max_threads, using_threads
 
 # Newton on log Z stops when |r|/h <= RESIDUAL_TOL (r = sum_a N_a (x - x_a), the first-order
 # consistency residual), so that sum N_a x_a = x holds to ~1e-13 h; MAX_ITERATIONS bounds it
-# (a point on a face of the hull needs ~35 from a cold start, an interior point ~5).
+# (measured: a point on a face, edge or vertex of the hull needs ~30 from a cold start, an
+# interior point 3 to 4).
 RESIDUAL_TOL = 1e-13
 MAX_ITERATIONS = 100
 
@@ -60,7 +62,7 @@ def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius, workers: int 
     counts = np.fromiter(map(len, rows), dtype=np.intp, count=len(rows))
     indptr = np.zeros(len(rows) + 1, dtype=np.intc)
     np.cumsum(counts, out=indptr[1:])
-    indices = np.fromiter((a for row in rows for a in row), dtype=np.intc, count=int(indptr[-1]))
+    indices = np.fromiter(chain.from_iterable(rows), dtype=np.intc, count=int(indptr[-1]))
     return indptr, indices
 
 
