@@ -74,7 +74,7 @@ def test_positivity(jittered):
 
 def test_gradients_match_finite_differences(jittered):
     """Fourth-order central differences of N (same nodes, same beta) with step eps = 1e-3 h:
-    truncation ~eps^4 and the Newton tolerance / eps ~1e-10 bound the difference."""
+    truncation ~eps^4 and the Newton tolerance / eps bound the difference (measured 2e-11)."""
     nodes, points, spacing, _ = jittered
     points, spacing = points[:20], spacing[:20]
     sf = maxent.shape_functions(nodes, points, spacing)
@@ -87,7 +87,7 @@ def test_gradients_match_finite_differences(jittered):
              for s in (-2, -1, 1, 2)}
         fd[:, i] = (8 * (n[1] - n[-1]) - (n[2] - n[-2])) / (12 * eps[i])
     scale = np.abs(sf.gradients).max()
-    np.testing.assert_allclose(fd, sf.gradients, rtol=0, atol=1e-8 * scale)
+    np.testing.assert_allclose(fd, sf.gradients, rtol=0, atol=1e-9 * scale)
 
 
 def test_matches_numpy_reference(jittered):
