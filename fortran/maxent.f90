@@ -10,37 +10,65 @@
 ! round-off whatever the Newton residual (docs/maxent.md).
 
 ! Shape functions, gradients and multipliers at m points, one OpenMP iteration per point.
-! CSR row p (0-based indptr/indices) lists the nodes of point p. lam (in: warm start, out:
-! converged) is the physical multiplier lambda [1/m]. status(p): 0 converged, 1 no convergence
-! in max_iter Newton iterations, 2 line search stalled, 3 J singular at the solution.
-subroutine maxent_shape_functions(m, n, nnz, x, xa, h, gamma, indptr, indices, tol, max_iter, &
-                                  lam, values, gradients, iterations, status)
+! CSR row p (0-based indptr/indices) lists candidate nodes of point p; only those within the
+! support radius, |x - x_a| / h <= sqrt(cutoff2) with cutoff2 = -ln(tol0) / gamma, take part and
+! the others get N_a = 0, grad N_a = 0. So the result does not depend on how many extra nodes a
+! (Verlet) list holds, and the sums run over the kept nodes in the order of the row.
+! lam (in: warm start, out: converged) is the physical multiplier lambda [1/m]. status(p):
+! 0 converged, 1 no convergence in max_iter Newton iterations, 2 line search stalled,
+! 3 J singular at the solution, 4 fewer than 4 nodes within the support radius.
+subroutine maxent_shape_functions(m, n, nnz, x, xa, h, gamma, cutoff2, indptr, indices, tol, &
+                                  max_iter, lam, values, gradients, iterations, status)
   implicit none
   integer, intent(in) :: m, n, nnz, max_iter
-  real(8), intent(in) :: x(3, m), xa(3, n), h(m), gamma, tol
+  real(8), intent(in) :: x(3, m), xa(3, n), h(m), gamma, cutoff2, tol
   integer, intent(in) :: indptr(m + 1), indices(nnz)
   real(8), intent(inout) :: lam(3, m), values(nnz), gradients(3, nnz)
   integer, intent(inout) :: iterations(m), status(m)
-  integer :: p, k, k0, k1
-  real(8) :: lh(3), r(3), jac(3, 3)
+  integer :: p, k, kept, longest
+  real(8) :: lh(3), r(3), jac(3, 3), d(3)
+  real(8), allocatable :: dh(:, :), nval(:)
+  integer, allocatable :: slot(:)
 
-  !$omp parallel do schedule(dynamic, 64) private(p, k, k0, k1, lh, r, jac)
+  longest = 0
   do p = 1, m
-    k0 = indptr(p) + 1
-    k1 = indptr(p + 1)
-    ! The gradient slots of the row hold dh_a until the gradients overwrite them.
-    do k = k0, k1
-      gradients(:, k) = (x(:, p) - xa(:, indices(k) + 1)) / h(p)
+    longest = max(longest, indptr(p + 1) - indptr(p))
+  end do
+  !$omp parallel private(p, k, kept, lh, r, jac, d, dh, nval, slot)
+  allocate(dh(3, max(longest, 1)), nval(max(longest, 1)), slot(max(longest, 1)))
+  !$omp do schedule(dynamic, 64)
+  do p = 1, m
+    kept = 0
+    do k = indptr(p) + 1, indptr(p + 1)
+      d = (x(:, p) - xa(:, indices(k) + 1)) / h(p)
+      values(k) = 0d0
+      gradients(:, k) = 0d0
+      if (dot_product(d, d) <= cutoff2) then
+        kept = kept + 1
+        dh(:, kept) = d
+        slot(kept) = k
+      end if
     end do
+    if (kept < 4) then
+      status(p) = 4
+      iterations(p) = 0
+      cycle
+    end if
     lh = lam(:, p) * h(p)
-    call maxent_newton(k1 - k0 + 1, gradients(:, k0:k1), gamma, tol, max_iter, lh, &
-                       values(k0:k1), r, jac, iterations(p), status(p))
+    call maxent_newton(kept, dh(:, 1:kept), gamma, tol, max_iter, lh, nval(1:kept), r, jac, &
+                       iterations(p), status(p))
     lam(:, p) = lh / h(p)
     if (status(p) == 0) then
-      call maxent_gradients(k1 - k0 + 1, r, jac, h(p), values(k0:k1), gradients(:, k0:k1), status(p))
+      call maxent_gradients(kept, r, jac, h(p), nval(1:kept), dh(:, 1:kept), status(p))
+      do k = 1, kept
+        values(slot(k)) = nval(k)
+        gradients(:, slot(k)) = dh(:, k)
+      end do
     end if
   end do
-  !$omp end parallel do
+  !$omp end do
+  deallocate(dh, nval, slot)
+  !$omp end parallel
 end subroutine maxent_shape_functions
 
 ! Newton iteration on log Z for the scaled multiplier lh (A&O section 4.2), with a backtracking

@@ -28,6 +28,7 @@ _STATUS = {
     2: "the line search of Newton on log Z stalled: the point is outside the convex hull of "
        "its neighbours, or they are coplanar",
     3: "the Hessian J of log Z is singular at the solution: the neighbours are coplanar",
+    4: "fewer than 4 of its neighbours lie within the support radius",
 }
 
 
@@ -83,8 +84,9 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
     tol0 : float in (0, 1), prior cut-off: the nodes of a point are those within
         h sqrt(-ln tol0 / gamma) of it.
     neighbours : optional CSR ``(indptr (M+1,), indices (nnz,))`` of 0-based node ids per point
-        (e.g. a Verlet list). They are used as given: nodes beyond the support radius are
-        included in the sums (their weight is < tol0), none are added.
+        (e.g. a Verlet list): candidates. Only those within the support radius take part; the
+        others get N_a = 0 and grad N_a = 0 in the returned rows, so the result is bitwise that
+        of the exact support, whatever the skin of the list.
     lam0 : optional (M, 3) warm start for the multipliers [1/m] (``ShapeFunctions.lam`` of a
         previous call); default zero.
     threads : optional number of OpenMP threads for this call (and of kd-tree workers); default
@@ -121,7 +123,8 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         gradients = np.empty((nnz, 3))
         iterations = np.zeros(m, dtype=np.intc)
         status = np.zeros(m, dtype=np.intc)
-        _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, indptr, indices, RESIDUAL_TOL,
+        _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, -np.log(tol0) / gamma,
+                                        indptr, indices, RESIDUAL_TOL,
                                         MAX_ITERATIONS, lam.T, values, gradients.T, iterations,
                                         status)
     failed = np.flatnonzero(status)

@@ -14,7 +14,8 @@ of ``fortran/assembly.f90``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from .maxent import ball_neighbours
 
 
 class NodalNeighbourhoods:
@@ -57,15 +58,11 @@ class NodalNeighbourhoods:
 
     def _build(self, x_nodes, x_points, support_radius) -> None:
         radius = np.asarray(support_radius, dtype=np.float64)
-        lists = cKDTree(x_nodes).query_ball_point(x_points, radius * (1 + self.skin),
-                                                  workers=self.workers, return_sorted=True)
-        counts = np.fromiter(map(len, lists), dtype=np.intc, count=len(lists))
-        self.indptr = np.zeros(len(lists) + 1, dtype=np.intc)
-        np.cumsum(counts, out=self.indptr[1:])
-        self.indices = np.fromiter((a for row in lists for a in row), dtype=np.intc,
-                                   count=int(self.indptr[-1]))
+        self.indptr, self.indices = ball_neighbours(x_nodes, x_points, radius * (1 + self.skin),
+                                                    workers=self.workers)
+        counts = np.diff(self.indptr)
         self.entry = np.argsort(self.indices, kind="stable").astype(np.intc)
-        self.entry_row = np.repeat(np.arange(len(lists), dtype=np.intc), counts)[self.entry]
+        self.entry_row = np.repeat(np.arange(len(x_points), dtype=np.intc), counts)[self.entry]
         self.node_ptr = np.zeros(len(x_nodes) + 1, dtype=np.intc)
         np.cumsum(np.bincount(self.indices, minlength=len(x_nodes)), out=self.node_ptr[1:])
         self._x_nodes, self._x_points = x_nodes.copy(), x_points.copy()

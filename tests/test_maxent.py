@@ -77,13 +77,16 @@ def test_gradients_match_finite_differences(jittered):
     truncation ~eps^4 and the Newton tolerance / eps bound the difference (measured 2e-11)."""
     nodes, points, spacing, _ = jittered
     points, spacing = points[:20], spacing[:20]
-    sf = maxent.shape_functions(nodes, points, spacing)
-    nb = (sf.indptr, sf.indices)
+    # A fixed node set: the rows of the tol0 = 1e-6 support, evaluated with a cut-off so wide
+    # (tol0 = 1e-12) that no node of a row leaves the support when the point moves by 2e-3 h.
+    nb = maxent.ball_neighbours(nodes, points, maxent.support_radius(spacing))
+    sf = maxent.shape_functions(nodes, points, spacing, tol0=1e-12, neighbours=nb)
     fd = np.empty_like(sf.gradients)
     for i in range(3):
         eps = np.zeros(3)
         eps[i] = 1e-3 * H
-        n = {s: maxent.shape_functions(nodes, points + s * eps, spacing, neighbours=nb).values
+        n = {s: maxent.shape_functions(nodes, points + s * eps, spacing, tol0=1e-12,
+                                       neighbours=nb).values
              for s in (-2, -1, 1, 2)}
         fd[:, i] = (8 * (n[1] - n[-1]) - (n[2] - n[-2])) / (12 * eps[i])
     scale = np.abs(sf.gradients).max()
@@ -169,24 +172,21 @@ def test_boundary_values_are_rotation_invariant():
 
 # --- Neighbour lists, warm start, threads, copies ------------------------------------------
 
-def test_verlet_superset_is_used_as_given(jittered):
-    """Extra nodes beyond the support radius enter the sums: the result is the twin over the
-    same superset, and differs from the exact-support result only by O(tol0)."""
+def test_a_verlet_superset_gives_bitwise_the_exact_support_result(jittered):
+    """Candidates beyond the support radius get N = 0 and grad N = 0, and the nodes within it
+    get bitwise the values of the exact-support call: the result does not depend on the skin."""
     nodes, points, spacing, sf = jittered
-    points, spacing = points[:10], spacing[:10]
     wide = maxent.ball_neighbours(nodes, points, 1.3 * maxent.support_radius(spacing))
     sup = maxent.shape_functions(nodes, points, spacing, neighbours=wide)
     exact = maxent.shape_functions(nodes, points, spacing)
+    assert len(sup.indices) > len(exact.indices)
     for p in range(len(points)):
         idx, val, grad = _row(sup, p)
-        n_ref, grad_ref, _, _ = reference_point(nodes[idx], points[p], spacing[p], 1.8)
-        np.testing.assert_allclose(val, n_ref, rtol=0, atol=1e-13)
-        np.testing.assert_allclose(grad, grad_ref, rtol=0, atol=1e-11 / H)
-        eidx, eval_, _ = _row(exact, p)
-        assert len(idx) > len(eidx)
-        diff = val.copy()
-        diff[np.searchsorted(idx, eidx)] -= eval_
-        assert 0 < np.abs(diff).max() < 1e-5
+        eidx, eval_, egrad = _row(exact, p)
+        inside = np.isin(idx, eidx)
+        assert np.array_equal(idx[inside], eidx)
+        assert np.array_equal(val[inside], eval_) and np.array_equal(grad[inside], egrad)
+        assert not np.any(val[~inside]) and not np.any(grad[~inside])
 
 
 def test_warm_start_saves_newton_iterations(jittered):
