@@ -16,6 +16,7 @@ from typing import Callable
 
 import numpy as np
 from scipy.optimize import brentq
+from scipy.sparse import csr_matrix
 
 #: Eqs. (6)-(9) as printed: P_max [Pa], f [-], T_max [s], T_p [s], c [-], R_l [m].
 PAPER_LITERAL = {"P_max": 33.3e9, "f": 1.745, "T_max": 10.4e-6, "T_p": 2500e-6, "c": 120.0,
@@ -130,6 +131,11 @@ class FacetPressure:
         if direction.shape != (3,) or not np.linalg.norm(direction) > 0:
             raise ValueError(f"axis_direction must be a non-zero 3-vector, got {axis_direction}")
         self.facets = np.ascontiguousarray(facets, dtype=np.intp)
+        # nodal share of each facet's force: (max id + 1, K) with 1/3 at (vertex, facet)
+        k = len(self.facets)
+        self._share = csr_matrix((np.full(3 * k, 1.0 / 3.0), (self.facets.ravel(),
+                                                             np.repeat(np.arange(k), 3))),
+                                 shape=(int(self.facets.max(initial=-1)) + 1, k))
         self.law = law
         self.axis_origin = np.asarray(axis_origin, dtype=np.float64).reshape(3)
         self.axis_direction = direction / np.linalg.norm(direction)
@@ -149,8 +155,11 @@ class FacetPressure:
 
     def area_vectors(self, x: np.ndarray) -> np.ndarray:
         """Outward area vectors of the facets in configuration ``x`` [m^2], (K, 3)."""
-        p = x[self.facets]
-        return 0.5 * np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        p0, p1, p2 = (np.take(x, self.facets[:, i], axis=0) for i in range(3))
+        a, b = p1 - p0, p2 - p0
+        return 0.5 * np.column_stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                                      a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                                      a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]])
 
     def facet_pressure(self, t: float, x: np.ndarray) -> np.ndarray:
         """Pressure on every facet at time ``t`` [Pa], (K,)."""
@@ -168,10 +177,7 @@ class FacetPressure:
         (N, 3) [N], in place."""
         if f.shape != x.shape:
             raise ValueError(f"f must have the shape of x {x.shape}, got {f.shape}")
-        share = np.repeat(self.facet_forces(t, x) / 3.0, 3, axis=0)
-        ids = self.facets.ravel()
-        for i in range(3):
-            f[:, i] += np.bincount(ids, weights=share[:, i], minlength=len(f))
+        f[:self._share.shape[0]] += self._share @ self.facet_forces(t, x)
 
     def power(self, t: float, x: np.ndarray, v: np.ndarray) -> float:
         """Rate of work of the drive on nodal velocities ``v`` (N, 3) [W] (integrate it in time
