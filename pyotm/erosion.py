@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.sparse import coo_matrix
 from scipy.spatial import cKDTree
 
 from . import _kernels
@@ -76,10 +77,9 @@ def pairs_to_csr(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     """Symmetric CSR list (0-based np.intc indptr, indices) of the unordered ``pairs`` (P, 2)."""
     rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
     cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    order = np.argsort(rows, kind="stable")
-    indptr = np.zeros(m + 1, dtype=np.intc)
-    np.cumsum(np.bincount(rows, minlength=m), out=indptr[1:])
-    return indptr, np.ascontiguousarray(cols[order], dtype=np.intc)
+    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(m, m)).tocsr()
+    return (np.ascontiguousarray(graph.indptr, dtype=np.intc),
+            np.ascontiguousarray(graph.indices, dtype=np.intc))
 
 
 class EpsilonNeighbours:

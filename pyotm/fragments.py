@@ -157,7 +157,9 @@ def _thickness(x, vol, comp, n_points, volume):
     normal = axes[:, :, 0]
     w = np.einsum("pi,pi->p", d, normal[comp])             # distance to the tangent plane
     residual = w
-    plate = (n_points >= MIN_POINTS_CURVED) & (lam[:, 1] > PLATE_ASPECT * lam[:, 0])
+    lam = np.maximum(lam, 0.0)                             # round-off of a flat or line cloud
+    plate = ((n_points >= MIN_POINTS_CURVED) & (lam[:, 1] > PLATE_ASPECT * lam[:, 0])
+             & (lam[:, 1] > 1e-12 * lam[:, 2]))
     if plate.any():
         residual = _remove_curvature(d, w, vol, comp, axes, lam, plate, volume)
     mean = _weighted_mean(comp, vol, residual, volume)

@@ -265,3 +265,39 @@ def test_discarding_is_final():
     assert discarded_points(indptr, indices, failed, first)[0]
     with pytest.raises(ValueError, match="previously_discarded"):
         discarded_points(indptr, indices, failed, np.array([False, True]))
+
+
+# --- the constant C against the LEFM crack-tip field (docs/eigenerosion.md) ---------------------
+
+def mode_one_energy_density(x, K, E, nu):
+    """Plane-strain mode-I near-tip strain-energy density (front along x_3, crack on x_1 < 0)."""
+    r = np.hypot(x[:, 0], x[:, 1])
+    t = np.arctan2(x[:, 1], x[:, 0])
+    a = K / np.sqrt(2 * np.pi * r) * np.cos(t / 2)
+    s, s3 = np.sin(t / 2), np.sin(3 * t / 2)
+    sxx, syy, sxy = a * (1 - s * s3), a * (1 + s * s3), a * s * np.cos(3 * t / 2)
+    szz = nu * (sxx + syy)
+    return ((sxx**2 + syy**2 + szz**2 - 2 * nu * (sxx * syy + syy * szz + szz * sxx)) / (2 * E)
+            + (1 + nu) / E * sxy**2)
+
+
+def test_tip_ball_average_matches_lefm_only_with_the_continuum_constant():
+    """With h << eps, the ball at a crack front averages the singular field: eq. (3) returns
+    G = K^2 (1 - nu^2)/E with C = 64 (1 - nu) / (3 (5 - 8 nu)) (5.74 at nu = 0.3), not with 4/3."""
+    E_, nu, K, h, n = 193e9, 0.3, 50e6, 1e-4, 16
+    eps = n * h
+    axis = (np.arange(-n - 1, n + 1) + 0.5) * h  # the front line x_1 = x_2 = 0 holds no point
+    z = np.arange(-n - 1, n + 2) * h
+    grid = np.stack(np.meshgrid(axis, axis, z, indexing="ij"), axis=-1).reshape(-1, 3)
+    x = np.ascontiguousarray(np.concatenate([np.zeros((1, 3)), grid]))  # p on the front
+    # p's own cell (measure h^3) is negligible in a ball of ~17,000 points: W_p = 0.
+    w = np.concatenate([[0.0], mode_one_energy_density(grid, K, E_, nu)])
+    c_lefm = 64 * (1 - nu) / (3 * (5 - 8 * nu))
+    indptr = np.full(len(x) + 1, len(x) - 1, dtype=np.intc)  # only p has candidates: all
+    indptr[0] = 0
+    indices = np.arange(1, len(x), dtype=np.intc)
+    g = energy_release_rate(x, np.ones(len(x)), w, np.zeros(len(x), bool), indptr, indices,
+                            c_lefm, eps)[0]
+    g_griffith = K**2 * (1 - nu**2) / E_
+    assert abs(g / g_griffith - 1) < 0.05
+    assert g * C_3D / c_lefm < 0.3 * g_griffith

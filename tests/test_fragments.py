@@ -65,7 +65,7 @@ def test_curved_plate_thickness_is_not_its_sagitta(monkeypatch):
 
 
 def test_chains_and_the_overlap_threshold():
-    n = 9
+    n = 12  # enough points for a curvature fit, which a line must not attempt
     r = np.cbrt(3 * H**3 / (4 * np.pi))  # sphere radius of a point
     for spacing, expected in [(2 * r * (1 - 1e-9), 1), (2 * r * (1 + 1e-9), n)]:
         pts = np.zeros((n, 3))
