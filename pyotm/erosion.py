@@ -135,6 +135,9 @@ def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: flo
     energy_density = _per_point("energy_density", energy_density, m)
     failed = _per_point("failed", failed, m, np.bool_)
     indptr, indices = _csr(indptr, indices, m, m, "material-point indices")
+    if np.any(indices == np.repeat(np.arange(m, dtype=np.intc), np.diff(indptr))):
+        raise ValueError("indices must not list a point among its own neighbours (p is always "
+                         "in its own ball and is counted once by the kernel)")
     C = _positive("C", C)
     epsilon = _positive("epsilon", epsilon)
     intact = ~failed

@@ -34,8 +34,8 @@ class Fragments:
 
     labels (M,): fragment index of every material point, -1 for failed points. Per fragment (F,):
     n_points, volume [m^3], thickness [m], disk_radius [m] (sqrt(volume / (pi thickness))),
-    centroid (F, 3) [m] (volume-weighted), normal (F, 3) (unit, thickness direction at the
-    centroid). Single-point fragments are kept in the arrays, flagged by ``single``, and left
+    centroid (F, 3) [m] (volume-weighted), normal (F, 3) (unit thickness direction: smallest
+    principal axis of the fragment's second moment, sign arbitrary). Single-point fragments are kept in the arrays, flagged by ``single``, and left
     out of ``statistics()``.
     """
 

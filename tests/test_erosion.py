@@ -82,6 +82,7 @@ def test_isolated_points_have_their_own_energy():
     (dict(indices=np.array([0, 1, 9], dtype=np.intc)), "indices must be"),
     (dict(indptr=np.array([0, 1, 2, 2, 2], dtype=np.int64)), "indptr must be"),
     (dict(x=np.zeros((4, 2))), "x must be"),
+    (dict(indices=np.array([1, 1, 3], dtype=np.intc)), "own neighbours"),
 ])
 def test_kernel_wrapper_rejects_bad_input(bad, message):
     args = dict(x=np.zeros((4, 3)), mass=np.ones(4), energy_density=np.ones(4),

@@ -109,6 +109,12 @@ def test_failed_points_connect_nothing():
     assert len(res) == 3 and np.array_equal(res.n_points, [3, 3, 3])
     assert np.all(res.labels[failed] == -1) and np.all(res.labels[~failed] >= 0)
     assert len(set(res.labels[:3])) == 1 and res.labels[0] != res.labels[4]
+    # A plate of 3 layers whose middle layer has failed: two single-layer fragments.
+    plate = disk(6 * H, 3)
+    failed = np.isclose(plate[:, 2], 0.0)
+    res = analyse(plate, failed)
+    assert len(res) == 2 and np.array_equal(res.n_points, [(~failed).sum() // 2] * 2)
+    np.testing.assert_allclose(res.thickness, H, rtol=1e-9)
 
 
 def mixed_cloud(seed=0):
