@@ -34,8 +34,8 @@ class Fragments:
 
     labels (M,): fragment index of every material point, -1 for failed points. Per fragment (F,):
     n_points, volume [m^3], thickness [m], disk_radius [m] (sqrt(volume / (pi thickness))),
-    centroid (F, 3) [m] (volume-weighted), normal (F, 3) (unit, thickness direction at the
-    centroid). Single-point fragments are kept in the arrays, flagged by ``single``, and left
+    centroid (F, 3) [m] (volume-weighted), normal (F, 3) (unit thickness direction: smallest
+    principal axis of the fragment's second moment, sign arbitrary). Single-point fragments are kept in the arrays, flagged by ``single``, and left
     out of ``statistics()``.
     """
 
@@ -157,7 +157,9 @@ def _thickness(x, vol, comp, n_points, volume):
     normal = axes[:, :, 0]
     w = np.einsum("pi,pi->p", d, normal[comp])             # distance to the tangent plane
     residual = w
-    plate = (n_points >= MIN_POINTS_CURVED) & (lam[:, 1] > PLATE_ASPECT * lam[:, 0])
+    lam = np.maximum(lam, 0.0)                             # round-off of a flat or line cloud
+    plate = ((n_points >= MIN_POINTS_CURVED) & (lam[:, 1] > PLATE_ASPECT * lam[:, 0])
+             & (lam[:, 1] > 1e-12 * lam[:, 2]))
     if plate.any():
         residual = _remove_curvature(d, w, vol, comp, axes, lam, plate, volume)
     mean = _weighted_mean(comp, vol, residual, volume)
