@@ -35,11 +35,12 @@ def tet_volumes(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
     return np.einsum("ij,ij->i", np.cross(b - a, c - a), d - a) / 6.0
 
 
-def longest_edge(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Length of the longest of the 6 edges of each tetrahedron [m]."""
+def edge_length_range(vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths of the shortest and of the longest of the 6 edges of each tetrahedron [m]."""
     x = vertices[tets]
     pairs = [(0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)]
-    return np.max([np.linalg.norm(x[:, i] - x[:, j], axis=1) for i, j in pairs], axis=0)
+    lengths = np.array([np.linalg.norm(x[:, i] - x[:, j], axis=1) for i, j in pairs])
+    return lengths.min(axis=0), lengths.max(axis=0)
 
 
 def boundary_facets(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
@@ -59,7 +60,7 @@ def from_tetrahedra(vertices, tets, density: float) -> Discretisation:
     The nodal spacing ``h_p`` of a material point is the longest edge of its tetrahedron over
     sqrt(3): the cell size of a Kuhn-split cube lattice, and, on a layered shell mesh, set by the
     in-plane spacing rather than by the thinner layers (so that the max-ent support reaches the
-    in-plane neighbours).
+    in-plane neighbours). Its CFL length ``length0`` is the shortest edge of its tetrahedron.
     """
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     tets = np.ascontiguousarray(tets, dtype=np.intc)
@@ -76,8 +77,9 @@ def from_tetrahedra(vertices, tets, density: float) -> Discretisation:
     scale = np.ptp(vertices, axis=0).max() ** 3
     if np.any(volume <= 1e-14 * scale):
         raise ValueError(f"tets: {np.count_nonzero(volume <= 1e-14 * scale)} degenerate tetrahedra")
-    spacing = longest_edge(vertices, tets) / np.sqrt(3.0)
-    material_points = MaterialPoints.undeformed(vertices[tets].mean(axis=1), volume, density, spacing)
+    shortest, longest = edge_length_range(vertices, tets)
+    material_points = MaterialPoints.undeformed(vertices[tets].mean(axis=1), volume, density,
+                                                spacing=longest / np.sqrt(3.0), length0=shortest)
     return Discretisation(Nodes.at_rest(vertices), material_points, tets,
                           boundary_facets(vertices, tets))
 

@@ -210,12 +210,13 @@ class Simulation:
 
         The nodal spacing of a point follows its largest principal stretch,
         ``h_p = h_p,0 lambda_max(F_p)``, so that a stretched body keeps enough nodes in each
-        max-ent support.
+        max-ent support; the CFL length follows the smallest, ``l_p = l_p,0 lambda_min(F_p)``.
         """
         with self._timed("neighbours"):
             mp = self.material_points
-            largest_stretch = np.sqrt(np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))[:, -1])
-            np.multiply(self._spacing0, largest_stretch, out=mp.spacing)
+            stretch_squared = np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))
+            np.multiply(self._spacing0, np.sqrt(stretch_squared[:, -1]), out=mp.spacing)
+            self._critical_length = mp.length0 * np.sqrt(stretch_squared[:, 0])
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius())
 
     def update_shape_functions(self) -> None:
@@ -238,11 +239,12 @@ class Simulation:
         return self.material_points.spacing * np.sqrt(-np.log(self.problem.tol0) / self.problem.gamma)
 
     def stable_time_step(self) -> float:
-        """CFL time step ``cfl * min_p h_p / c_p`` [s] over the intact material points."""
+        """CFL time step ``cfl * min_p l_p / c_p`` [s] over the intact material points, with
+        ``l_p`` the shortest node distance around the point (``length0``, stretched)."""
         mp = self.material_points
         c = np.broadcast_to(self.material.wave_speed(mp.internal), (len(mp),))
         intact = ~mp.failed
-        return float(self.problem.cfl * np.min(mp.spacing[intact] / c[intact]))
+        return float(self.problem.cfl * np.min(self._critical_length[intact] / c[intact]))
 
     def internal_energy(self) -> float:
         """``sum_p V0_p W_p`` [J] over the intact points (W per unit reference volume)."""

@@ -45,7 +45,8 @@ class MaterialPoints:
     stress : (M, 3, 3) Cauchy stress [Pa];  energy_density : (M,) incremental free-energy density
     per unit *reference volume* [J/m^3] (the W of eq. 3, see docs/eigenerosion.md);
     failed : (M,) bool, eroded points (eq. 5);  spacing : (M,) nodal spacing h of the max-ent
-    neighbourhood [m];  internal : material-specific state arrays (e.g. ``plastic_strain``,
+    neighbourhood [m];  length0 : (M,) shortest node-to-node distance around the point in the
+    reference configuration [m] (the length of the CFL condition);  internal : material-specific state arrays (e.g. ``plastic_strain``,
     ``temperature``), created by ``Material.initial_state``.
     """
 
@@ -58,10 +59,12 @@ class MaterialPoints:
     energy_density: np.ndarray
     failed: np.ndarray
     spacing: np.ndarray
+    length0: np.ndarray
     internal: dict[str, np.ndarray] = field(default_factory=dict)
 
     @classmethod
-    def undeformed(cls, x, volume, density, spacing) -> "MaterialPoints":
+    def undeformed(cls, x, volume, density, spacing, length0=None) -> "MaterialPoints":
+        """Points at rest in the reference configuration; ``length0`` defaults to ``spacing``."""
         x = np.ascontiguousarray(x, dtype=np.float64)
         m = len(x)
         volume = np.ascontiguousarray(volume, dtype=np.float64)
@@ -75,6 +78,8 @@ class MaterialPoints:
             energy_density=np.zeros(m),
             failed=np.zeros(m, dtype=bool),
             spacing=np.broadcast_to(np.asarray(spacing, dtype=np.float64), (m,)).copy(),
+            length0=np.broadcast_to(np.asarray(spacing if length0 is None else length0,
+                                               dtype=np.float64), (m,)).copy(),
         )
 
     def __len__(self) -> int:

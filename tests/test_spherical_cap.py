@@ -7,6 +7,7 @@ from scipy.spatial import cKDTree
 from pyotm.cases.spherical_cap import (PRESETS, CapGeometry, disk_triangulation, prism_tetrahedra,
                                        tet_quality)
 from pyotm.discretisation import tet_volumes
+from pyotm.fragments import find_fragments
 
 GEOMETRY = CapGeometry()
 
@@ -59,7 +60,16 @@ def test_preset_volume_counts_and_shape(resolution):
     if resolution == "tiny":
         assert m < 5000
     if resolution == "default":
-        assert 30_000 <= m <= 60_000 and PRESETS["default"]["layers"] == 3
+        assert 30_000 <= m <= 60_000 and PRESETS["default"]["layers"] == 2
+
+
+@pytest.mark.parametrize("resolution", ["tiny", "default"])
+def test_an_intact_cap_is_one_fragment(resolution):
+    """Fragments are clusters of overlapping spheres of the points' own volumes (paper §4): a
+    preset whose cells are too flat would split an uneroded cap into columns of points."""
+    mp = GEOMETRY.build(resolution).material_points
+    fragments = find_fragments(mp.x, mp.volume, mp.failed)
+    assert len(fragments) == 1 and fragments.n_points[0] == len(mp)
 
 
 def test_mesh_is_conforming(default):

@@ -30,11 +30,13 @@ from ..discretisation import Discretisation, from_tetrahedra, tet_volumes
 from ..drive import FacetPressure, friedlander
 
 #: Named resolutions: in-plane lattice spacing [m] and prism layers through the thickness.
-#: Counts (nodes, material points) are listed in docs/spherical_cap.md.
+#: Counts (nodes, material points) are listed in docs/spherical_cap.md. Every preset keeps the
+#: in-plane spacing below 2.2 x the layer height, so that the spheres of the material points'
+#: own volumes overlap in-plane and an intact cap is one fragment (paper §4; see the test).
 PRESETS = {
-    "tiny": {"spacing": 8.0e-3, "layers": 1},
-    "default": {"spacing": 3.5e-3, "layers": 3},
-    "fine": {"spacing": 2.0e-3, "layers": 4},
+    "tiny": {"spacing": 7.0e-3, "layers": 1},
+    "default": {"spacing": 3.0e-3, "layers": 2},
+    "fine": {"spacing": 1.5e-3, "layers": 3},
     "paper": {"spacing": 0.94e-3, "layers": 4},
 }
 
