@@ -21,12 +21,14 @@ class Discretisation:
     tets : (M, 4) vertex ids of the tetrahedron of each material point (positively oriented).
     facets : (K, 3) vertex ids of the boundary triangles, ordered so that
     ``(x1 - x0) x (x2 - x0)`` is the outward normal.
+    facet_owner : (K,) the material point (tetrahedron) each boundary facet belongs to.
     """
 
     nodes: Nodes
     material_points: MaterialPoints
     tets: np.ndarray
     facets: np.ndarray
+    facet_owner: np.ndarray
 
 
 def tet_volumes(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
@@ -43,14 +45,15 @@ def edge_length_range(vertices: np.ndarray, tets: np.ndarray) -> tuple[np.ndarra
     return lengths.min(axis=0), lengths.max(axis=0)
 
 
-def boundary_facets(vertices: np.ndarray, tets: np.ndarray) -> np.ndarray:
-    """Triangles that belong to one tetrahedron only, oriented with outward normals."""
+def boundary_facets(tets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles that belong to one (positively oriented) tetrahedron only, ordered so that
+    their normals point outwards, and the index of that tetrahedron: ``(facets, owner)``."""
     local = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])  # face opposite vertex i
     faces = tets[:, local].reshape(-1, 3)
     key = np.sort(faces, axis=1)
     _, first, counts = np.unique(key, axis=0, return_index=True, return_counts=True)
-    faces = faces[np.sort(first[counts == 1])]
-    return np.ascontiguousarray(faces, dtype=np.intc)
+    kept = np.sort(first[counts == 1])
+    return np.ascontiguousarray(faces[kept], dtype=np.intc), (kept // 4).astype(np.intc)
 
 
 def from_tetrahedra(vertices, tets, density: float) -> Discretisation:
@@ -80,8 +83,7 @@ def from_tetrahedra(vertices, tets, density: float) -> Discretisation:
     shortest, longest = edge_length_range(vertices, tets)
     material_points = MaterialPoints.undeformed(vertices[tets].mean(axis=1), volume, density,
                                                 spacing=longest / np.sqrt(3.0), length0=shortest)
-    return Discretisation(Nodes.at_rest(vertices), material_points, tets,
-                          boundary_facets(vertices, tets))
+    return Discretisation(Nodes.at_rest(vertices), material_points, tets, *boundary_facets(tets))
 
 
 def box_mesh(lengths, cells) -> tuple[np.ndarray, np.ndarray]:

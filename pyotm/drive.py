@@ -113,6 +113,9 @@ class FacetPressure:
     reference_x : (N, 3) reference nodal positions; when given, r is the distance of each facet
     centroid from the axis in that configuration (fixed, Lagrangian: the load travels with the
     material); when None, r is taken from the current positions at every call.
+    owners : (K,) the material point each facet bounds (``Discretisation.facet_owner``); when
+    given, a facet whose material point has failed carries no load (eroded material exposes no
+    surface for the pressure to act on, and its nodes may keep only a vanishing mass).
 
     The force on a facet is -p A, A its current outward area vector (so it follows the facet as
     it moves and rotates), shared equally by its 3 vertices (consistent for a linear
@@ -120,7 +123,7 @@ class FacetPressure:
     """
 
     def __init__(self, facets, law, axis_origin=(0.0, 0.0, 0.0), axis_direction=(0.0, 0.0, 1.0),
-                 reference_x=None):
+                 reference_x=None, owners=None):
         facets = np.asarray(facets)
         if facets.ndim != 2 or facets.shape[1] != 3 or (facets.size and facets.min() < 0):
             raise ValueError(f"facets must be a (K, 3) array of non-negative node ids, got shape "
@@ -140,6 +143,9 @@ class FacetPressure:
         self.axis_origin = np.asarray(axis_origin, dtype=np.float64).reshape(3)
         self.axis_direction = direction / np.linalg.norm(direction)
         self.reference_radius = None if reference_x is None else self.radius(reference_x)
+        self.owners = None if owners is None else np.asarray(owners, dtype=np.intp)
+        if self.owners is not None and self.owners.shape != (len(self.facets),):
+            raise ValueError(f"owners must have shape ({len(self.facets)},), got {self.owners.shape}")
 
     def _check_x(self, x: np.ndarray, name: str = "x") -> None:
         if x.ndim != 2 or x.shape[1] != 3 or (self.facets.size and self.facets.max() >= len(x)):
@@ -172,12 +178,16 @@ class FacetPressure:
         self._check_x(x)
         return -self.facet_pressure(t, x)[:, None] * self.area_vectors(x)
 
-    def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray) -> None:
+    def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, failed=None) -> None:
         """Add the drive's nodal forces at time ``t`` [s] and positions ``x`` (N, 3) [m] to ``f``
-        (N, 3) [N], in place."""
+        (N, 3) [N], in place. ``failed`` (M,) bool: eroded material points, whose facets carry
+        no load (needs ``owners``)."""
         if f.shape != x.shape:
             raise ValueError(f"f must have the shape of x {x.shape}, got {f.shape}")
-        f[:self._share.shape[0]] += self._share @ self.facet_forces(t, x)
+        forces = self.facet_forces(t, x)
+        if failed is not None and self.owners is not None:
+            forces[failed[self.owners]] = 0.0
+        f[:self._share.shape[0]] += self._share @ forces
 
     def power(self, t: float, x: np.ndarray, v: np.ndarray) -> float:
         """Rate of work of the drive on nodal velocities ``v`` (N, 3) [W] (integrate it in time

@@ -22,7 +22,7 @@ from ._threads import max_threads, using_threads
 RESIDUAL_TOL = 1e-13
 MAX_ITERATIONS = 100
 
-_STATUS = {
+STATUS_TEXT = {
     1: "Newton on log Z did not converge in {it} iterations: the point is outside (or on the "
        "boundary of) the convex hull of its neighbours, or they are coplanar",
     2: "the line search of Newton on log Z stalled: the point is outside the convex hull of "
@@ -39,7 +39,9 @@ class ShapeFunctions:
     indptr : (M+1,) np.intc and indices : (nnz,) np.intc, 0-based node ids of each row;
     values : (nnz,) N_a(x_p);  gradients : (nnz, 3) grad N_a(x_p) [1/m];
     lam : (M, 3) Lagrange multipliers lambda [1/m] (pass as ``lam0`` to warm-start the next call);
-    iterations : (M,) np.intc, Newton iterations used at each point.
+    iterations : (M,) np.intc, Newton iterations used at each point;
+    status : (M,) np.intc, 0 where the point converged, else a key of ``STATUS_TEXT`` (only
+    with ``strict=False``; its row is then all zeros).
     """
 
     indptr: np.ndarray
@@ -48,6 +50,7 @@ class ShapeFunctions:
     gradients: np.ndarray
     lam: np.ndarray
     iterations: np.ndarray
+    status: np.ndarray
 
 
 def support_radius(spacing, gamma: float = 1.8, tol0: float = 1e-6):
@@ -68,7 +71,7 @@ def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius, workers: int 
 
 
 def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=None, lam0=None,
-                    threads=None) -> ShapeFunctions:
+                    threads=None, strict=True) -> ShapeFunctions:
     """Local max-ent shape functions N_a and gradients grad N_a at ``points``.
 
     N_a(x) = exp(-beta |x - x_a|^2 + lam . (x - x_a)) / Z(x, lam), beta = gamma / h^2, with lam
@@ -91,6 +94,8 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         previous call); default zero.
     threads : optional number of OpenMP threads for this call (and of kd-tree workers); default
         the current OpenMP setting.
+    strict : if False, a point where Newton fails (or with fewer than 4 nodes within its support)
+        does not raise: its row is all zeros and ``status`` says why (``STATUS_TEXT``).
 
     Returns
     -------
@@ -128,12 +133,12 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
                                         MAX_ITERATIONS, lam.T, values, gradients.T, iterations,
                                         status)
     failed = np.flatnonzero(status)
-    if failed.size:
+    if failed.size and strict:
         p = int(failed[0])
-        reason = _STATUS[int(status[p])].format(it=MAX_ITERATIONS)
+        reason = STATUS_TEXT[int(status[p])].format(it=MAX_ITERATIONS)
         raise ValueError(f"point {p} (x = {points[p].tolist()}): {reason}; "
                          f"{failed.size} points failed")
-    return ShapeFunctions(indptr, indices, values, gradients, lam, iterations)
+    return ShapeFunctions(indptr, indices, values, gradients, lam, iterations, status)
 
 
 def _check_neighbour_counts(indptr, radius):

@@ -29,7 +29,8 @@ class Problem:
     nodes, material_points : the discretisation (``pyotm.discretisation``); velocity boundary
     conditions are the ``fixed`` / ``prescribed_velocity`` arrays of ``nodes``.
     material : a constitutive model (``pyotm.material`` protocol).
-    tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes)`` (e.g. a facet pressure).
+    tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes, failed)`` adding nodal forces
+    (e.g. a facet pressure; ``failed`` is the erosion mask of the material points).
     erosion : optional eigenerosion model (Algorithm 1, lines 7-8).
     gamma, tol0 : max-ent locality ``beta = gamma / h^2`` and support cut-off (pyotm.maxent).
     cfl : Courant number of the stable time step ``dt = cfl min_p h_p / c_p``.
@@ -124,7 +125,7 @@ class Simulation:
                                                                    self._force_external)
             self._force_external.fill(0.0)
             for traction in self.problem.tractions:
-                traction.add_nodal_forces(self.time, nodes.x, self._force_external)
+                traction.add_nodal_forces(self.time, nodes.x, self._force_external, mp.failed)
             self.force += self._force_external
             has_mass = nodes.mass > 0
             self.acceleration = np.zeros_like(nodes.x)
@@ -167,8 +168,12 @@ class Simulation:
         with self._timed("kinematics"):
             mp = self.material_points
             self._F_old[...] = mp.F
+            frozen = np.flatnonzero(self.discarded)  # rows of zeros: they keep their last state
+            kept = mp.x[frozen], mp.volume[frozen]
             assembly.material_point_kinematics(self.shape, self.nodes.x, mp.x, self._F_old, mp.F,
                                                mp.volume, self._jacobian)
+            mp.x[frozen], mp.volume[frozen] = kept
+            mp.F[frozen] = self._F_old[frozen]
             bad = ~(self._jacobian > 0) & ~mp.failed
             if np.any(bad):
                 p = int(np.flatnonzero(bad)[0])
@@ -220,18 +225,32 @@ class Simulation:
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius())
 
     def update_shape_functions(self) -> None:
-        """Lines 10-11: max-ent shape functions and gradients at the new positions."""
+        """Lines 10-11: max-ent shape functions and gradients at the new positions.
+
+        A failed point whose nodes have scattered so that it lies outside their hull (no max-ent
+        approximation exists there) is discarded: it leaves the nodal mass and keeps its last
+        state. The same at an intact point stops the run.
+        """
         with self._timed("shape functions"):
             nb, mp, pb = self.neighbourhoods, self.material_points, self.problem
             self._lam_previous = self._lam
             try:
                 self.shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
                                                     tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
-                                                    lam0=self._lam)
+                                                    lam0=self._lam, strict=False)
             except ValueError as error:
                 raise SimulationError(f"max-ent shape functions failed: {error}",
                                       step=self.step_count, time=self.time) from error
             self._lam = self.shape.lam
+            lost = self.shape.status != 0
+            bad = lost & ~mp.failed
+            if np.any(bad):
+                p = int(np.flatnonzero(bad)[0])
+                reason = maxent.STATUS_TEXT[int(self.shape.status[p])].format(it=maxent.MAX_ITERATIONS)
+                raise SimulationError(f"no max-ent approximation at intact material point {p} "
+                                      f"(x = {mp.x[p].tolist()} m): {reason}",
+                                      step=self.step_count, time=self.time, point=p)
+            self.discarded |= lost
 
     # ---------------------------------------------------------------- derived quantities
     def support_radius(self) -> np.ndarray:

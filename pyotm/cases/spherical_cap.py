@@ -224,13 +224,17 @@ class CapGeometry:
         A facet belongs to it when its 3 vertices lie within ``tol`` (default thickness / 100) of
         the inner sphere and its outward normal points towards the centre of the spheres.
         """
+        return np.ascontiguousarray(disc.facets[self.back_facet_mask(disc, tol)])
+
+    def back_facet_mask(self, disc: Discretisation, tol: float | None = None) -> np.ndarray:
+        """(K,) bool over ``disc.facets``: the facets of :meth:`back_facets`."""
         tol = 0.01 * self.thickness if tol is None else tol
         x = disc.nodes.x
         on_sphere = np.abs(self._distance_from_centre(x) - self.inner_radius) < tol
         f = disc.facets
         normal = np.cross(x[f[:, 1]] - x[f[:, 0]], x[f[:, 2]] - x[f[:, 0]])
         outward_radial = np.einsum("ij,ij->i", normal, x[f].mean(axis=1) - self.centre)
-        return np.ascontiguousarray(f[on_sphere[f].all(axis=1) & (outward_radial < 0)])
+        return on_sphere[f].all(axis=1) & (outward_radial < 0)
 
     def front_nodes(self, disc: Discretisation, tol: float | None = None) -> np.ndarray:
         """Ids of the nodes on the convex front surface (within ``tol`` of the outer sphere)."""
@@ -259,6 +263,9 @@ class CapGeometry:
     def pressure_drive(self, disc: Discretisation, mode: str = "calibrated",
                        **parameters) -> FacetPressure:
         """Explosive drive on the back facets, eqs. (6)-(8) (see :mod:`pyotm.drive`), with r the
-        distance from the z axis in the reference configuration ``disc.nodes.x``."""
+        distance from the z axis in the reference configuration ``disc.nodes.x``; the facets of
+        eroded material points carry no load."""
         law = friedlander(mode, **{"R_l": self.in_plane_radius, **parameters})
-        return FacetPressure(self.back_facets(disc), law, reference_x=disc.nodes.x.copy())
+        back = self.back_facet_mask(disc)
+        return FacetPressure(disc.facets[back], law, reference_x=disc.nodes.x.copy(),
+                             owners=disc.facet_owner[back])
