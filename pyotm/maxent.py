@@ -122,7 +122,8 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
                                               workers=max_threads())
         else:
             indptr, indices = _csr(neighbours, m, len(nodes))
-        _check_neighbour_counts(indptr, support_radius(h, gamma, tol0))
+        if strict:
+            _check_neighbour_counts(indptr, support_radius(h, gamma, tol0))
         nnz = len(indices)
         values = np.empty(nnz)
         gradients = np.empty((nnz, 3))
