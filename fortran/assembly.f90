@@ -86,3 +86,42 @@ subroutine interpolate_to_points(n, m, nnz, indptr, indices, values, u_nodes, u_
   end do
   !$omp end parallel do
 end subroutine interpolate_to_points
+
+! Work done on the material points over a step, per unit reference volume, by the trapezoidal
+! rule on the first Piola-Kirchhoff stress P = J sigma F^-T:
+!   dw_p = 1/2 (P_old + P_new) : (F_new - F_old).
+! Summed with the reference volumes it is the work of the internal forces, whatever the material.
+subroutine stress_work_increment(m, f_old, f_new, sigma_old, sigma_new, dw)
+  implicit none
+  integer, intent(in) :: m
+  real(8), intent(in) :: f_old(3, 3, m), f_new(3, 3, m), sigma_old(3, 3, m), sigma_new(3, 3, m)
+  real(8), intent(inout) :: dw(m)
+  integer :: p
+  real(8) :: p_old(3, 3), p_new(3, 3)
+  !$omp parallel do private(p, p_old, p_new) schedule(static)
+  do p = 1, m
+    ! transposed blocks throughout (fortran/README.md): P^T = J F^-1 sigma, and A:B = A^T:B^T
+    call first_piola_transposed(f_old(:, :, p), sigma_old(:, :, p), p_old)
+    call first_piola_transposed(f_new(:, :, p), sigma_new(:, :, p), p_new)
+    dw(p) = 0.5d0 * sum((p_old + p_new) * (f_new(:, :, p) - f_old(:, :, p)))
+  end do
+  !$omp end parallel do
+contains
+  ! Given the transposed deformation gradient ft = F^T and sigma (symmetric), P^T = J F^-1 sigma.
+  pure subroutine first_piola_transposed(ft, sigma, pt)
+    real(8), intent(in) :: ft(3, 3), sigma(3, 3)
+    real(8), intent(out) :: pt(3, 3)
+    real(8) :: adj(3, 3)
+    ! adjugate of F^T: adj(F^T) = J (F^T)^-1 = J F^-T, so J F^-1 = transpose(adj)
+    adj(1, 1) = ft(2, 2) * ft(3, 3) - ft(2, 3) * ft(3, 2)
+    adj(1, 2) = ft(1, 3) * ft(3, 2) - ft(1, 2) * ft(3, 3)
+    adj(1, 3) = ft(1, 2) * ft(2, 3) - ft(1, 3) * ft(2, 2)
+    adj(2, 1) = ft(2, 3) * ft(3, 1) - ft(2, 1) * ft(3, 3)
+    adj(2, 2) = ft(1, 1) * ft(3, 3) - ft(1, 3) * ft(3, 1)
+    adj(2, 3) = ft(1, 3) * ft(2, 1) - ft(1, 1) * ft(2, 3)
+    adj(3, 1) = ft(2, 1) * ft(3, 2) - ft(2, 2) * ft(3, 1)
+    adj(3, 2) = ft(1, 2) * ft(3, 1) - ft(1, 1) * ft(3, 2)
+    adj(3, 3) = ft(1, 1) * ft(2, 2) - ft(1, 2) * ft(2, 1)
+    pt = matmul(transpose(adj), sigma)
+  end subroutine first_piola_transposed
+end subroutine stress_work_increment

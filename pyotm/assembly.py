@@ -37,3 +37,10 @@ def interpolate_to_points(shape, u_nodes, out=None):
         out = np.empty((len(shape.indptr) - 1, 3))
     _kernels.interpolate_to_points(shape.indptr, shape.indices, shape.values, u_nodes.T, out.T)
     return out
+
+
+def stress_work_increment(F_old, F_new, stress_old, stress_new, out):
+    """Work per unit reference volume done on each point over a step [J/m^3], written into ``out (M,)``:
+    ``1/2 (P_old + P_new) : (F_new - F_old)`` with ``P = J sigma F^-T`` (trapezoidal rule)."""
+    _kernels.stress_work_increment(F_old.T, F_new.T, stress_old.T, stress_new.T, out)
+    return out

@@ -32,8 +32,8 @@ def _read_csv(path: Path) -> dict[str, np.ndarray] | None:
 
 
 def energy_balance_error(energies: dict[str, np.ndarray]) -> np.ndarray:
-    """(kinetic + elastic + plastic + eroded - drive work) / max(drive work) at each time [-]."""
-    total = energies["kinetic_J"] + energies["elastic_J"] + energies["plastic_J"] + energies["eroded_J"]
+    """(kinetic + internal work + discarded kinetic - drive work) / max |drive work| [-]."""
+    total = energies["kinetic_J"] + energies["internal_work_J"] + energies["discarded_kinetic_J"]
     scale = max(np.max(np.abs(energies["drive_work_J"])), 1e-300)
     return (total - energies["drive_work_J"]) / scale
 
@@ -95,9 +95,10 @@ def _plot_velocity(path, velocity, reference):
 def _plot_energies(path, energies):
     fig, ax = plt.subplots(figsize=(6, 4))
     t = energies["t_s"] * 1e6
-    for key, label in (("kinetic_J", "kinetic"), ("elastic_J", "stored (material W)"),
-                       ("plastic_J", "plastic work"), ("eroded_J", "eroded"),
-                       ("drive_work_J", "drive work")):
+    for key, label in (("drive_work_J", "drive work"), ("kinetic_J", "kinetic"),
+                       ("internal_work_J", "work on the material"),
+                       ("plastic_work_J", "  of which plastic"),
+                       ("discarded_kinetic_J", "kinetic of discarded points")):
         ax.plot(t, energies[key] / 1e3, label=label)
     ax.set(xlabel="time [µs]", ylabel="energy [kJ]")
     ax.legend()

@@ -33,7 +33,8 @@ log = logging.getLogger("pyotm.run")
 CHECKPOINT = "checkpoint.npz"
 CONFIG = "config.toml"
 VELOCITY_COLUMNS = ["t_s", "v_mid_m_per_s"]
-ENERGY_COLUMNS = ["t_s", "kinetic_J", "elastic_J", "plastic_J", "eroded_J", "drive_work_J"]
+ENERGY_COLUMNS = ["t_s", "kinetic_J", "internal_work_J", "discarded_kinetic_J", "drive_work_J",
+                  "stored_W_J", "plastic_work_J", "eroded_W_J"]
 
 
 @dataclass
@@ -62,14 +63,20 @@ def witness_velocity(sim: Simulation, case: Case) -> float:
 
 
 def energy_row(sim: Simulation) -> dict:
-    """Energy balance at the start of the last step [J] (see ``Simulation.energies``)."""
+    """Energy balance at the start of the last step [J] (see ``Simulation.energies``).
+
+    The balance is ``kinetic + internal_work + discarded_kinetic = drive_work``; the last three
+    columns break the internal work down for information: the energy density W the material
+    reports (intact points), the plastic work of all points, and W of the points at failure.
+    """
     e = sim.energies
-    plastic = sim.material_points.internal.get("plastic_work")
-    intact = ~sim.material_points.failed
-    return {"t_s": e["time"], "kinetic_J": e["kinetic"], "elastic_J": e["internal"],
-            "plastic_J": 0.0 if plastic is None else float(np.sum(sim.material_points.volume0[intact]
-                                                                 * plastic[intact])),
-            "eroded_J": sim.eroded_energy, "drive_work_J": e["external_work"]}
+    mp = sim.material_points
+    plastic = mp.internal.get("plastic_work")
+    return {"t_s": e["time"], "kinetic_J": e["kinetic"], "internal_work_J": e["internal_work"],
+            "discarded_kinetic_J": e["discarded_kinetic"], "drive_work_J": e["external_work"],
+            "stored_W_J": e["internal"],
+            "plastic_work_J": 0.0 if plastic is None else float(np.dot(mp.volume0, plastic)),
+            "eroded_W_J": sim.eroded_energy}
 
 
 def run_case(config: dict, build_case, out_dir, *, overwrite: bool = False, resume: bool = False,

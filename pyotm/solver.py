@@ -79,12 +79,16 @@ class Simulation:
         self.external_work = 0.0  # work of the tractions up to the start of the last step [J]
         self.energies: dict[str, float] = {}
         self.eroded_energy = 0.0  # sum of V0 W of the points when they failed [J]
+        self.internal_work = 0.0  # work done on all material points, sum V0 int P : dF [J]
+        self.discarded_kinetic_energy = 0.0  # 1/2 m_p |v_p|^2 of points when discarded [J]
         self.discarded = np.zeros(len(mp), dtype=bool)  # failed and connected to no node
         self.timings: dict[str, float] = defaultdict(float)
         self._dt_previous = 0.0
         self._lam = self._lam_previous = None  # max-ent multipliers: now, and the warm start used
         self._F_old = np.empty_like(mp.F)
         self._jacobian = np.empty(len(mp))
+        self._stress_old = np.empty_like(mp.stress)
+        self._work_increment = np.empty(len(mp))
         self._spacing0 = mp.spacing.copy()
         self._force_external = np.zeros_like(self.nodes.x)
         self._force_external_previous = np.zeros_like(self.nodes.x)
@@ -160,6 +164,8 @@ class Simulation:
             "time": self.time,
             "kinetic": 0.5 * float(np.sum(self.nodes.mass * np.sum(v_now**2, axis=1))),
             "internal": self.internal_energy(),
+            "internal_work": self.internal_work,
+            "discarded_kinetic": self.discarded_kinetic_energy,
             "external_work": self.external_work,
         }
 
@@ -181,12 +187,17 @@ class Simulation:
                                       step=self.step_count, time=self.time, point=p)
 
     def constitutive_update(self, dt: float) -> None:
-        """Line 6: stress, internal state and energy density at the new deformation."""
+        """Line 6: stress, internal state and energy density at the new deformation; the work
+        done on the material, ``internal_work``, by the trapezoidal rule on ``P : dF``."""
         with self._timed("constitutive"):
             mp = self.material_points
+            self._stress_old[...] = mp.stress
             self.material.update(self._F_old, mp.F, dt, mp.internal, mp.stress, mp.energy_density)
             mp.stress[mp.failed] = 0.0
             mp.energy_density[mp.failed] = 0.0
+            assembly.stress_work_increment(self._F_old, mp.F, self._stress_old, mp.stress,
+                                           self._work_increment)
+            self.internal_work += float(np.dot(mp.volume0, self._work_increment))
             bad = ~np.isfinite(mp.energy_density)
             if np.any(bad):
                 p = int(np.flatnonzero(bad)[0])
@@ -208,7 +219,7 @@ class Simulation:
             mp.stress[newly] = 0.0
             mp.energy_density[newly] = 0.0
             nb = self.neighbourhoods
-            self.discarded = discarded_points(nb.indptr, nb.indices, mp.failed, self.discarded)
+            self._discard(discarded_points(nb.indptr, nb.indices, mp.failed, self.discarded))
 
     def update_neighbourhoods(self) -> None:
         """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed).
@@ -234,25 +245,40 @@ class Simulation:
         with self._timed("shape functions"):
             nb, mp, pb = self.neighbourhoods, self.material_points, self.problem
             self._lam_previous = self._lam
+            previous_shape = getattr(self, "shape", None)
             try:
-                self.shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
+                shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
                                                     tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
                                                     lam0=self._lam, strict=False)
             except ValueError as error:
                 raise SimulationError(f"max-ent shape functions failed: {error}",
                                       step=self.step_count, time=self.time) from error
-            self._lam = self.shape.lam
-            lost = self.shape.status != 0
+            lost = shape.status != 0
             bad = lost & ~mp.failed
             if np.any(bad):
                 p = int(np.flatnonzero(bad)[0])
-                reason = maxent.STATUS_TEXT[int(self.shape.status[p])].format(it=maxent.MAX_ITERATIONS)
+                reason = maxent.STATUS_TEXT[int(shape.status[p])].format(it=maxent.MAX_ITERATIONS)
                 raise SimulationError(f"no max-ent approximation at intact material point {p} "
                                       f"(x = {mp.x[p].tolist()} m): {reason}",
                                       step=self.step_count, time=self.time, point=p)
-            self.discarded |= lost
+            if np.any(lost & ~self.discarded):
+                self._discard(self.discarded | lost, previous_shape)
+            self.shape = shape
+            self._lam = shape.lam
 
     # ---------------------------------------------------------------- derived quantities
+    def _discard(self, discarded: np.ndarray, shape=None) -> None:
+        """Make ``discarded`` the discarded set; book the kinetic energy the new ones carried
+        away, ``1/2 m_p |v_p|^2`` with ``v_p`` interpolated by ``shape`` (default: current)."""
+        newly = np.flatnonzero(discarded & ~self.discarded)
+        if len(newly):
+            shape = self.shape if shape is None else shape
+            rows = [np.arange(shape.indptr[p], shape.indptr[p + 1]) for p in newly]
+            v = np.array([shape.values[k] @ self.nodes.v[shape.indices[k]] for k in rows])
+            self.discarded_kinetic_energy += 0.5 * float(np.sum(self.material_points.mass[newly]
+                                                                * np.sum(v**2, axis=1)))
+        self.discarded = discarded
+
     def support_radius(self) -> np.ndarray:
         """Max-ent support radius ``h sqrt(-ln tol0 / gamma)`` of each material point [m]."""
         return self.material_points.spacing * np.sqrt(-np.log(self.problem.tol0) / self.problem.gamma)
@@ -285,7 +311,9 @@ class Simulation:
         """
         return {"dt_previous": self._dt_previous, "lam0": self._lam_previous, "external_work": self.external_work,
                 "force_external": self._force_external, "displacement_previous": self._displacement_previous,
-                "eroded_energy": self.eroded_energy, "discarded": self.discarded}
+                "eroded_energy": self.eroded_energy, "discarded": self.discarded,
+                "internal_work": self.internal_work,
+                "discarded_kinetic_energy": self.discarded_kinetic_energy}
 
     def restore(self, nodes: Nodes, material_points: MaterialPoints, time: float, step: int,
                 state: dict) -> None:
@@ -302,6 +330,8 @@ class Simulation:
         self._displacement_previous = np.ascontiguousarray(state["displacement_previous"])
         self.eroded_energy = float(state["eroded_energy"])
         self.discarded = np.ascontiguousarray(state["discarded"])
+        self.internal_work = float(state["internal_work"])
+        self.discarded_kinetic_energy = float(state["discarded_kinetic_energy"])
         self.update_neighbourhoods()
         self.update_shape_functions()
 

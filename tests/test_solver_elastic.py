@@ -141,3 +141,36 @@ def test_energy_of_a_freely_vibrating_block_is_conserved_over_ten_periods():
         internal_max = max(internal_max, e["internal"])
     assert drift < 0.01
     assert internal_max > 0.3 * E0  # energy did go back and forth between kinetic and strain
+
+
+class ConstantPressure:
+    """p(r, t) = p0 on every facet (the pressure law protocol of pyotm.drive.FacetPressure)."""
+
+    def __init__(self, p0):
+        self.p0 = p0
+
+    def pressure(self, r, t):
+        return np.full(np.shape(r), self.p0)
+
+
+def test_energy_balance_of_a_block_pushed_by_a_pressure():
+    """Work of a pressure on one face of a block held at the opposite face = kinetic energy +
+    work done on the material (P : dF), step by step, within 1% (trapezoidal bookkeeping,
+    leapfrog velocities)."""
+    from pyotm.drive import FacetPressure
+
+    d = from_tetrahedra(*box_mesh((0.2, 0.2, 0.2), (4, 4, 4)), density=STEEL.density)
+    x = d.nodes.x
+    on_face = np.all(np.isclose(x[d.facets][:, :, 0], 0.0), axis=1)
+    drive = FacetPressure(d.facets[on_face], ConstantPressure(1e8), owners=d.facet_owner[on_face])
+    d.nodes.fixed[np.isclose(x[:, 0], 0.2), 0] = True  # held at x = L: compressed, not flung
+    sim = Simulation(Problem(d.nodes, d.material_points, STEEL, tractions=[drive]), threads=2)
+    imbalance, work = [], []
+    for _ in range(150):
+        sim.step()
+        e = sim.energies
+        imbalance.append(e["kinetic"] + e["internal_work"] - e["external_work"])
+        work.append(e["external_work"])
+    worst = np.max(np.abs(imbalance)) / np.max(work)  # the work oscillates: scale by its peak
+    assert sim.energies["internal_work"] > 0.2 * sim.energies["external_work"] > 0
+    assert worst < 0.01
