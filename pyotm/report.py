@@ -97,7 +97,7 @@ def _plot_energies(path, energies):
     t = energies["t_s"] * 1e6
     for key, label in (("drive_work_J", "drive work"), ("kinetic_J", "kinetic"),
                        ("internal_work_J", "work on the material"),
-                       ("plastic_work_J", "  of which plastic"),
+                       ("plastic_work_J", "plastic work (intact points)"),
                        ("discarded_kinetic_J", "kinetic of discarded points")):
         ax.plot(t, energies[key] / 1e3, label=label)
     ax.set(xlabel="time [µs]", ylabel="energy [kJ]")

@@ -67,15 +67,17 @@ def energy_row(sim: Simulation) -> dict:
 
     The balance is ``kinetic + internal_work + discarded_kinetic = drive_work``; the last three
     columns break the internal work down for information: the energy density W the material
-    reports (intact points), the plastic work of all points, and W of the points at failure.
+    reports and the plastic work of the intact points, and W of the points when they failed.
     """
     e = sim.energies
     mp = sim.material_points
+    intact = ~mp.failed
     plastic = mp.internal.get("plastic_work")
     return {"t_s": e["time"], "kinetic_J": e["kinetic"], "internal_work_J": e["internal_work"],
             "discarded_kinetic_J": e["discarded_kinetic"], "drive_work_J": e["external_work"],
             "stored_W_J": e["internal"],
-            "plastic_work_J": 0.0 if plastic is None else float(np.dot(mp.volume0, plastic)),
+            "plastic_work_J": 0.0 if plastic is None else float(np.dot(mp.volume0[intact],
+                                                                       plastic[intact])),
             "eroded_W_J": sim.eroded_energy}
 
 
