@@ -48,8 +48,25 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
+#: option, attribute, unit, check, valid range
+_OPTION_RANGES = (("--t-end", "t_end", "µs", lambda v: v > 0, "> 0"),
+                  ("--spacing", "spacing", "mm", lambda v: v > 0, "> 0"),
+                  ("--layers", "layers", "", lambda v: v >= 1, ">= 1"),
+                  ("--frames", "frames", "", lambda v: v >= 1, ">= 1"),
+                  ("--threads", "threads", "", lambda v: v >= 1, ">= 1"))
+
+
+def check_options(args) -> None:
+    """Range checks of the numeric options, in the units the user typed."""
+    for option, attribute, unit, ok, valid in _OPTION_RANGES:
+        value = getattr(args, attribute)
+        if value is not None and not ok(value):
+            raise UserError(f"{option} {value:g} {unit}".rstrip() + f" is not valid: it must be {valid}")
+
+
 def config_from_args(args) -> dict:
     """The effective configuration: defaults, then --config, then the command-line options."""
+    check_options(args)
     c = configuration.load_toml(args.config) if args.config else configuration.defaults()
     overrides: dict[str, dict] = {}
 

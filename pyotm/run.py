@@ -116,7 +116,9 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
     frame_times = np.linspace(0.0, t_end, config["run"]["frames"] + 1)
     start_time = sim.time if resumed else None
     velocity = CsvSeries(out / "velocity.csv", VELOCITY_COLUMNS, resume_from=start_time)
-    energies = CsvSeries(out / "energies.csv", ENERGY_COLUMNS, resume_from=start_time)
+    # the balance a step records is at its start: the checkpoint's own time belongs to the next
+    energies = CsvSeries(out / "energies.csv", ENERGY_COLUMNS,
+                         resume_from=None if start_time is None else np.nextafter(start_time, -1.0))
     frames = FrameWriter(out, case.name, resume_from=start_time)
     next_frame = int(np.searchsorted(frame_times, sim.time, side="right")) if resumed else 0
     started = wall_clock.perf_counter()
@@ -135,7 +137,8 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
             velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": witness_velocity(sim, case)})
             energies.append(energy_row(sim))
             if next_frame < len(frame_times) and sim.time >= frame_times[next_frame] * (1 - 1e-12):
-                _write_frame(sim, case, frames)
+                if sim.time < t_end * (1 - 1e-12):  # the last frame, with fragments, comes below
+                    _write_frame(sim, case, frames)
                 next_frame += 1
                 _checkpoint(sim, out)
                 last_checkpoint = wall_clock.perf_counter()
@@ -152,7 +155,12 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
         velocity.close()
         energies.close()
     wall = wall_clock.perf_counter() - started
-    summary = _summarise(sim, case, config, out, status, error, wall, sim.step_count - steps_at_start)
+    fragments = find_fragments(sim.material_points.x, sim.material_points.volume,
+                               sim.material_points.failed)
+    if status == "finished":
+        _write_frame(sim, case, frames, fragment_id=fragments.labels)
+    summary = _summarise(sim, case, config, out, status, error, wall,
+                         sim.step_count - steps_at_start, fragments)
     if status == "failed":
         raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
     return summary
@@ -179,14 +187,10 @@ def _checkpoint(sim: Simulation, out: Path) -> None:
                     time=sim.time, step=sim.step_count, extra=sim.solver_state())
 
 
-def _summarise(sim, case, config, out, status, error, wall, steps) -> dict:
+def _summarise(sim, case, config, out, status, error, wall, steps, fragments) -> dict:
     mp = sim.material_points
-    fragments = find_fragments(mp.x, mp.volume, mp.failed)
     fragments.table(out / "fragments.csv")
     stats = fragments.statistics()
-    if status == "finished":
-        frames = FrameWriter(out, case.name, resume_from=sim.time)
-        _write_frame(sim, case, frames, fragment_id=fragments.labels)
     total_mass = float(mp.mass.sum())
     failed_mass = float(mp.mass[mp.failed].sum())
     discarded_mass = float(mp.mass[sim.discarded].sum())

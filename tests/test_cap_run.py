@@ -1,0 +1,138 @@
+"""The cap case end to end at the `tiny` resolution: outputs, VTK read back, energy and mass
+bookkeeping, resume after a kill, and the command line's handling of bad input."""
+
+import json
+
+import numpy as np
+import pytest
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
+
+from pyotm import cli
+from pyotm.output.checkpoint import load_checkpoint
+from pyotm.output.vtk import read_pvd
+from pyotm.report import energy_balance_error, _read_csv
+from pyotm.solver import Simulation
+
+TINY = ["run", "cap", "--resolution", "tiny", "--quiet", "--threads", "2"]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    assert cli.main([*TINY, "--out", str(out), "--frames", "4"]) == 0
+    return out
+
+
+def test_tiny_run_writes_every_output(tiny_run):
+    summary = json.loads((tiny_run / "summary.json").read_text())
+    for key in ("v_mid_final_m_per_s", "fragment_radius_mean_mm", "fragment_radius_std_mm",
+                "n_fragments", "eroded_mass_fraction", "discarded_mass_fraction", "drive_work_J",
+                "explosive_energy_J", "n_nodes", "n_material_points", "n_steps", "t_end_s",
+                "wall_time_s", "mp_steps_per_s", "threads", "pyotm_version", "parameters"):
+        assert key in summary, key
+    assert summary["status"] == "finished" and summary["t_end_s"] >= 40e-6
+    assert summary["n_material_points"] < 5000
+    for name in ("velocity.csv", "energies.csv", "fragments.csv", "run.log", "config.toml",
+                 "checkpoint.npz", "velocity.png", "fragments.png", "energies.png", "report.txt",
+                 "cap.pvd"):
+        assert (tiny_run / name).is_file(), name
+    assert set(summary["parameters"]["config"]) >= {"material", "drive", "erosion", "resolution"}
+
+
+def test_frames_read_back_with_vtk(tiny_run):
+    entries = read_pvd(tiny_run / "cap.pvd")
+    times = sorted({t for t, _, _ in entries})
+    assert len(times) == 5  # t = 0 and 4 frames, the last one with the fragment ids
+    last = [f for t, name, f in entries if t == times[-1] and name == "material_points"][0]
+    reader = vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(tiny_run / last))
+    reader.Update()
+    grid = reader.GetOutput()
+    data = grid.GetPointData()
+    _, mp, _, _, _ = load_checkpoint(tiny_run / "checkpoint.npz")
+    assert grid.GetNumberOfPoints() == len(mp)
+    for name in ("velocity", "von_mises_stress", "plastic_strain", "temperature", "failed", "fragment_id"):
+        assert data.GetArray(name) is not None, name
+    failed = vtk_to_numpy(data.GetArray("failed")).astype(bool)
+    fragment = vtk_to_numpy(data.GetArray("fragment_id"))
+    assert np.array_equal(fragment < 0, failed)
+    np.testing.assert_array_equal(vtk_to_numpy(grid.GetPoints().GetData()), mp.x)
+
+
+def test_energy_budget_closes_and_mass_is_booked_exactly(tiny_run):
+    energies = _read_csv(tiny_run / "energies.csv")
+    assert energies["drive_work_J"][-1] > 0
+    assert np.max(np.abs(energy_balance_error(energies))) < 0.02
+    nodes, mp, _, _, extra = load_checkpoint(tiny_run / "checkpoint.npz")
+    discarded = extra["discarded"]
+    assert not np.any(discarded & ~mp.failed)
+    total = mp.mass.sum()
+    booked = mp.mass[~mp.failed].sum() + mp.mass[mp.failed & ~discarded].sum() + mp.mass[discarded].sum()
+    assert booked == pytest.approx(total, rel=1e-15)
+    assert nodes.mass.sum() + mp.mass[discarded].sum() == pytest.approx(total, rel=1e-12)
+
+
+def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path, monkeypatch):
+    args = [*TINY, "--t-end", "8", "--frames", "4"]
+    whole, killed = tmp_path / "whole", tmp_path / "killed"
+    assert cli.main([*args, "--out", str(whole)]) == 0
+    step = Simulation.step
+
+    def dies_at_step_30(self, dt=None):
+        if self.step_count == 30:
+            raise KeyboardInterrupt
+        return step(self, dt)
+
+    monkeypatch.setattr(Simulation, "step", dies_at_step_30)
+    assert cli.main([*args, "--out", str(killed)]) == 130
+    monkeypatch.setattr(Simulation, "step", step)
+    assert not (killed / "summary.json").exists()
+    assert cli.main(["run", "--resume", str(killed), "--quiet"]) == 0
+    a, b = load_checkpoint(whole / "checkpoint.npz"), load_checkpoint(killed / "checkpoint.npz")
+    assert a[2] == b[2] and a[3] == b[3]  # time, step
+    np.testing.assert_array_equal(a[0].x, b[0].x)
+    np.testing.assert_array_equal(a[1].F, b[1].F)
+    np.testing.assert_array_equal(a[1].failed, b[1].failed)
+    for name in ("velocity.csv", "energies.csv", "fragments.csv"):
+        assert (whole / name).read_text() == (killed / name).read_text(), name
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--t-end", "-5"], "--t-end -5 µs is not valid: it must be > 0"),
+    (["--spacing", "0", "--layers", "1"], "--spacing 0 mm is not valid"),
+    (["--spacing", "3"], "give --spacing and --layers together"),
+    (["--threads", "0"], "--threads 0 is not valid"),
+])
+def test_bad_options_give_one_line_and_exit_2(argv, message, tmp_path, capsys):
+    assert cli.main([*TINY, "--out", str(tmp_path / "run"), *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "run").exists()
+
+
+def test_bad_config_files_give_one_line_and_exit_2(tmp_path, capsys):
+    cases = {"broken.toml": ("[run\nt_end_s=", "does not parse"),
+             "unknown.toml": ("[material]\nyield = 3e8\n", "unknown parameter"),
+             "negative.toml": ("[material]\nE = -1.0\n", "E = -1.0")}
+    for name, (text, message) in cases.items():
+        path = tmp_path / name
+        path.write_text(text)
+        assert cli.main([*TINY, "--out", str(tmp_path / name[:-5]), "--config", str(path)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert message in err and len(err.splitlines()) == 1, err
+
+
+def test_an_existing_run_directory_is_not_overwritten_without_asking(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "summary.json").write_text("precious")
+    assert cli.main([*TINY, "--out", str(out), "--t-end", "0.5"]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert (out / "summary.json").read_text() == "precious"
+
+
+def test_unknown_option_exits_2():
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main([*TINY, "--no-such-option"])
+    assert exit_info.value.code == 2
