@@ -19,7 +19,7 @@ subroutine viscoplastic_update(m, par, dt, f, fp, eps_p, temp, wp, rate, c_wave,
   ! ln of the reference and transition plastic-strain increments over dt, eq. (10)
   kin = 0d0
   if (dt > 0d0) kin = [log(par(13) * dt), log(par(14) * dt)]
-  !$omp parallel do private(p, fpp, sig) schedule(dynamic, 256)
+  !$omp parallel do private(p, fpp, sig) schedule(dynamic, 256) if(m > 256)
   do p = 1, m
     fpp = transpose(fp(:, :, p))
     call material_point(par, kin, dt, transpose(f(:, :, p)), fpp, eps_p(p), temp(p), wp(p), &
