@@ -73,7 +73,7 @@ contains
     it = 0
     if (dt > 0d0 .and. mu > 0d0 .and. s_exc > 0d0) then
       call plastic_increment(s_exc, mu, yld, eps_p, h_n, par(8), par(9), par(12), par(10), &
-                             par(11), kin, delta, it)
+                             par(11), kin, rate * dt, delta, it)
       k = 3d0 * mu * delta / sig_tr
       ! Fp <- exp(dEp) Fp, dEp = k dev(Ee_tr), coaxial with Ce_tr
       do j = 1, 3
@@ -168,30 +168,37 @@ contains
   ! Safeguarded Newton for the plastic-strain increment delta = exp(y) of
   !   r(y) = s_exc - 3 mu delta - Y [h(eps_n + delta) - h_n] - sigma_0 phi(delta / dt) = 0,
   ! h = (eps / eps0)^(1/n) (eq. 11), phi the inverse of the rate law (10a)/(10b).
-  ! r is strictly decreasing and concave in y, so Newton started from an upper bound of the root
-  ! converges monotonically; the bracket [ylo, yhi] and bisection guard against round-off.
-  subroutine plastic_increment(s_exc, mu, yld, eps_n, h_n, sig0, n, eps0, m1, m2, kin, delta, it)
-    real(8), intent(in) :: s_exc, mu, yld, eps_n, h_n, sig0, n, eps0, m1, m2, kin(2)
+  ! r is strictly decreasing and concave in y, so Newton converges monotonically from any upper
+  ! bound of the root, and from a lower bound after one step; the bracket [ylo, yhi] and
+  ! bisection guard against round-off. Start: the previous increment (guess > 0, warm start,
+  ! within the bracket) or else the smallest of the bounds where one term of r balances s_exc.
+  subroutine plastic_increment(s_exc, mu, yld, eps_n, h_n, sig0, n, eps0, m1, m2, kin, guess, &
+                               delta, it)
+    real(8), intent(in) :: s_exc, mu, yld, eps_n, h_n, sig0, n, eps0, m1, m2, kin(2), guess
     real(8), intent(out) :: delta
     integer, intent(out) :: it
     integer, parameter :: max_iter = 100
     real(8), parameter :: tol = 1d-9
-    real(8) :: y, ylo, yhi, ynew, step, r, dr, phi, dphi, z, h, ep, bound, lz
-    ! upper bounds of delta: each term of r alone balancing s_exc
+    real(8) :: y, ylo, yhi, step, r, dr, phi, dphi, z, h, ep, bound, lz
     bound = s_exc / (3d0 * mu)
-    z = s_exc / sig0
-    lz = log(z)
-    if (lz <= (kin(2) - kin(1)) / m1) then
-      bound = min(bound, exp(kin(1) + m1 * lz))
+    yhi = log(bound)
+    if (guess > 0d0) then
+      y = min(log(guess), yhi)
     else
-      bound = min(bound, exp(kin(2) + m2 * (lz - (kin(2) - kin(1)) / m1)))
+      z = s_exc / sig0
+      lz = log(z)
+      if (lz <= (kin(2) - kin(1)) / m1) then
+        bound = min(bound, exp(kin(1) + m1 * lz))
+      else
+        bound = min(bound, exp(kin(2) + m2 * (lz - (kin(2) - kin(1)) / m1)))
+      end if
+      if (yld > 0d0) then
+        ep = n * log(h_n + s_exc / yld) + log(eps0)
+        if (ep < 700d0) bound = min(bound, max(exp(ep) - eps_n, tiny(1d0)))
+      end if
+      y = log(bound)
+      yhi = y
     end if
-    if (yld > 0d0) then
-      ep = n * log(h_n + s_exc / yld) + log(eps0)
-      if (ep < 700d0) bound = min(bound, max(exp(ep) - eps_n, tiny(1d0)))
-    end if
-    y = log(bound)
-    yhi = y
     ylo = y - 80d0
     do it = 1, max_iter
       delta = exp(y)
@@ -212,9 +219,8 @@ contains
         y = y - step
         exit
       end if
-      ynew = y - step
-      if (.not. (ynew > ylo .and. ynew < yhi)) ynew = 0.5d0 * (ylo + yhi)
-      y = ynew
+      y = y - step
+      if (.not. (y > ylo .and. y < yhi)) y = 0.5d0 * (ylo + yhi)
     end do
     it = min(it, max_iter)
     delta = exp(y)

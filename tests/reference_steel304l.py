@@ -49,10 +49,12 @@ def overstress(y, kin, par):
     return phi, phi / np.where(low, m1, m2)
 
 
-def plastic_increment(s_exc, mu, yld, eps_n, h_n, kin, par, tol=1e-9, max_iter=100):
-    """Safeguarded Newton in y = ln(delta) for the plastic-strain increment, all points at once."""
+def plastic_increment(s_exc, mu, yld, eps_n, h_n, kin, guess, par, tol=1e-9, max_iter=100):
+    """Safeguarded Newton in y = ln(delta) for the plastic-strain increment, all points at once;
+    warm start from ``guess`` (the previous increment) where it is > 0."""
     sig0, n, eps0, m1, m2 = par[SIGMA_0], par[N], par[EPS0], par[M1], par[M2]
     bound = s_exc / (3 * mu)
+    y_elastic = np.log(bound)
     lz = np.log(s_exc / sig0)
     lzt = (kin[1] - kin[0]) / m1
     bound = np.minimum(bound, np.where(lz <= lzt, np.exp(kin[0] + m1 * lz),
@@ -61,9 +63,11 @@ def plastic_increment(s_exc, mu, yld, eps_n, h_n, kin, par, tol=1e-9, max_iter=1
         ep = np.where(yld > 0, n * np.log(h_n + s_exc / np.where(yld > 0, yld, 1.0)) + np.log(eps0),
                       np.inf)
         hard = np.where(ep < 700, np.maximum(np.exp(np.minimum(ep, 700)) - eps_n, 1e-308), np.inf)
-    bound = np.minimum(bound, hard)
-    y = np.log(bound)
-    yhi, ylo = y.copy(), y - 80
+        warm = guess > 0
+        y = np.where(warm, np.minimum(np.log(np.where(warm, guess, 1.0)), y_elastic),
+                     np.log(np.minimum(bound, hard)))
+    yhi = np.where(warm, y_elastic, y)
+    ylo = y - 80
     iters = np.zeros(len(y), dtype=int)
     active = np.ones(len(y), dtype=bool)
     for it in range(1, max_iter + 1):
@@ -134,7 +138,8 @@ def update(par, dt, F, state):
     if dt > 0 and np.any(plastic):
         kin = np.log(np.array([par[EPSDOT0], par[EPSDOT_T]]) * dt)
         i = np.flatnonzero(plastic)
-        delta[i], iters[i] = plastic_increment(s_exc[i], mu[i], yld[i], eps_p[i], h_n[i], kin, par)
+        delta[i], iters[i] = plastic_increment(s_exc[i], mu[i], yld[i], eps_p[i], h_n[i], kin,
+                                               state["plastic_rate"][i] * dt, par)
         k = 3 * mu[i] * delta[i] / sig_tr[i]
         a = v[i] * np.exp(k[:, None] * edev[i])[:, None, :]
         Fp_new[i] = a @ np.swapaxes(v[i], 1, 2) @ Fp[i]
