@@ -6,6 +6,7 @@ import scipy.integrate
 import scipy.linalg
 
 import reference_steel304l as reference
+from pyotm import _kernels
 from pyotm.material import Steel304L, drive_point
 
 ELASTIC = {"sigma_y": 1e15}   # yield stress so high that the response stays elastic
@@ -172,15 +173,19 @@ def test_steady_flow_stress_at_fixed_rate_on_both_branches_of_eq_10(rate, epsdot
 
 
 def test_rate_law_is_continuous_at_the_transition_rate():
-    """With epsdot0 = 10/s the printed (10b) would jump by 10^(1/m2) = 58 %; the kernel's does not."""
+    """With epsdot0 = 10/s the printed (10b) would jump by 10^(1/m2) = 58 % at epsdot_t (and the
+    flow would stick at epsdot_t just above it); the kernel follows the continuous form."""
     mat = Steel304L(beta=0.0, epsdot0_p=10.0)
     flows = []
-    for rate in (mat.epsdot_t * (1 - 1e-6), mat.epsdot_t * (1 + 1e-6)):
+    for rate in (mat.epsdot_t * 0.99, mat.epsdot_t * 1.01):
         dt = 1e-3 / rate
         res = drive_point(mat, isochoric_stretch(rate, dt, 300), dt)
         flows.append(von_mises(res.stress[-1]) - sigma_c(mat, res.plastic_strain[-1], mat.T0))
-    assert abs(flows[1] - flows[0]) < 1e-5 * flows[0]
-    assert flows[0] == pytest.approx(float(overstress(mat, mat.epsdot_t)), rel=2e-4)
+        assert flows[-1] == pytest.approx(float(overstress(mat, rate)), rel=2e-4)
+        assert res.plastic_strain[-1] - res.plastic_strain[-2] == pytest.approx(rate * dt, rel=1e-3)
+    assert abs(flows[1] - flows[0]) < 4e-3 * flows[0]       # 0.99^(1/20) vs 1.01^(1/5): 0.25 %
+    left, right = overstress(mat, mat.epsdot_t * (1 - 1e-12)), overstress(mat, mat.epsdot_t * (1 + 1e-12))
+    assert right == pytest.approx(left, rel=1e-11)
 
 
 @pytest.mark.parametrize("T", [298.0, 700.0, 1200.0, 1700.0])
@@ -456,6 +461,31 @@ def test_kernel_matches_numpy_reference_along_a_history():
     assert internal["plastic_strain"].max() > 1
     for name in ("Fp", "plastic_strain", "temperature", "plastic_work", "wave_speed"):
         assert_close_per_point(internal[name], ref_state[name], 1e-11, STATE_ATOL[name])
+
+
+@pytest.mark.parametrize("kind", ["random", "near identity", "near double", "exact double",
+                                  "near triple", "huge and tiny", "diagonal"])
+def test_symmetric_eigensolver_is_backward_stable(kind):
+    """fortran/tensor_utils.f90: a = v diag(w) v^T to round-off, v orthonormal, w = LAPACK's."""
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        lam = {"random": lambda: rng.normal(size=3),
+               "near identity": lambda: 1 + rng.normal(size=3) * 10 ** rng.uniform(-12, -1),
+               "near double": lambda: np.array([1.0, 1 + 10 ** rng.uniform(-16, -6), rng.normal()]),
+               "exact double": lambda: np.array([2.0, 2.0, rng.normal()]),
+               "near triple": lambda: rng.normal() + np.array([0, 1e-15, -1e-15]),
+               "huge and tiny": lambda: rng.normal(size=3) * 10 ** rng.uniform(-300, 300),
+               "diagonal": lambda: np.exp(rng.normal(size=3))}[kind]()
+        q = np.eye(3) if kind == "diagonal" else random_rotations(rng, 1)[0]
+        a = (q * lam) @ q.T
+        a = 0.5 * (a + a.T)
+        w, v = _kernels.tensor_sym_eig3(np.asfortranarray(a))
+        norm = np.abs(a).max()
+        assert np.abs((v * w) @ v.T - a).max() <= 4e-15 * norm
+        assert np.abs(v.T @ v - np.eye(3)).max() <= 2e-15
+        assert np.abs(np.sort(w) - np.linalg.eigvalsh(a)).max() <= 4e-15 * norm
+    w, v = _kernels.tensor_sym_eig3(np.zeros((3, 3), order="F"))
+    assert np.all(w == 0) and np.all(v == np.eye(3))
 
 
 # ---------------------------------------------------------------- wrapper
