@@ -5,7 +5,7 @@ Three populations of M points, each timed over several steps with 1 and 2 OpenMP
              runs the Newton solve (the expensive case, as in the cap's plastic zone);
   elastic  - small elastic strains below yield: no Newton solve;
   mixed    - half and half, interleaved (load balance of the dynamic schedule).
-Usage: python benchmarks/bench_material.py [--points 200000] [--steps 5]
+Usage: python benchmarks/bench_material.py [--points 200000] [--steps 5] [--repeats 3]
 """
 
 import argparse
@@ -40,40 +40,57 @@ def histories(m, steps, rng, plastic_fraction):
     return F, warm, dt
 
 
-def bench(mat, m, steps, plastic_fraction, threads, rng):
-    F, warm, dt = histories(m, steps, rng, plastic_fraction)
+def bench(mat, F, warm, dt, threads, rng):
+    """Warm up, then time each step: returns the per-step times, yielding fraction, mean its."""
+    m = len(F[0])
     internal = mat.initial_state(m)
     internal["temperature"][:] = rng.uniform(298, 900, m)
     stress, W = np.zeros((m, 3, 3)), np.zeros(m)
     for k in range(warm):
         mat.update(F[k - 1] if k else F[0], F[k], dt, internal, stress, W, threads=threads)
     times = []
-    for k in range(warm, warm + steps):
+    for k in range(warm, len(F)):
         t = time.perf_counter()
         mat.update(F[k - 1], F[k], dt, internal, stress, W, threads=threads)
         times.append(time.perf_counter() - t)
-    yielding = np.count_nonzero(internal["newton_iterations"])
-    mean_iter = internal["newton_iterations"][internal["newton_iterations"] > 0].mean() if yielding else 0
-    return m / min(times), m / np.median(times), yielding / m, mean_iter
+    its = internal["newton_iterations"]
+    return times, np.count_nonzero(its) / m, its[its > 0].mean() if np.any(its > 0) else 0.0
+
+
+def cpu_model() -> str:
+    lscpu = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+    names = [line.split(":", 1)[1].strip() for line in lscpu.splitlines()
+             if line.startswith("Model name")]
+    return names[0] if names else platform.machine()
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=200_000)
     parser.add_argument("--steps", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="runs per case, 1 and 2 threads interleaved (the machine is shared)")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     mat = Steel304L()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
-    print(f"machine: {platform.processor() or platform.machine()}, nproc {os.cpu_count()}, "
-          f"commit {commit}, M = {args.points}, {args.steps} timed steps")
-    print("| population | threads | yielding | mean Newton its | best updates/s | median updates/s |")
+    print(f"machine: {cpu_model()}, nproc {os.cpu_count()}, commit {commit}, "
+          f"M = {args.points}, {args.steps} timed steps x {args.repeats} repeats")
+    print("| population | threads | yielding | mean Newton its | best updates/s "
+          "| median updates/s |")
     print("| --- | --- | --- | --- | --- | --- |")
     for name, fraction in (("plastic", 1.0), ("elastic", 0.0), ("mixed", 0.5)):
-        for threads in (1, 2):
-            best, median, yielding, its = bench(mat, args.points, args.steps, fraction, threads, rng)
-            print(f"| {name} | {threads} | {yielding:.0%} | {its:.1f} | {best:.3g} | {median:.3g} |")
+        F, warm, dt = histories(args.points, args.steps, rng, fraction)
+        times = {1: [], 2: []}
+        for _ in range(args.repeats):
+            for threads in times:
+                t, yielding, its = bench(mat, F, warm, dt, threads, rng)
+                times[threads] += t
+        for threads, t in times.items():
+            best, median = args.points / min(t), args.points / np.median(t)
+            print(f"| {name} | {threads} | {yielding:.0%} | {its:.1f} | {best:.3g} "
+                  f"| {median:.3g} |")
 
 
 if __name__ == "__main__":

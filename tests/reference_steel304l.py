@@ -99,7 +99,8 @@ def update(par, dt, F, state):
     """One step of all points from ``state`` (the dict of Steel304L.initial_state) to ``F``:
     returns (new state dict, Cauchy stress (M,3,3), W (M,))."""
     F = np.asarray(F, dtype=float)
-    Fp, eps_p, temp, wp = (state[k] for k in ("Fp", "plastic_strain", "temperature", "plastic_work"))
+    Fp, eps_p = state["Fp"], state["plastic_strain"]
+    temp, wp = state["temperature"], state["plastic_work"]
     m = len(F)
     jac = det3(F)
     ok = jac > 0

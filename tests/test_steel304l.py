@@ -42,7 +42,7 @@ def pressure(sig):
 
 
 def isochoric_stretch(rate, dt, k_steps, J=1.0):
-    """F_k = J^(1/3) diag(lam, lam^-1/2, lam^-1/2), lam = exp(rate t_k): uniaxial log-strain rate."""
+    """F_k = J^(1/3) diag(lam, lam^-1/2, lam^-1/2), lam = exp(rate t_k) (uniaxial log strain)."""
     lam = np.exp(rate * dt * np.arange(1, k_steps + 1))
     F = np.zeros((k_steps, 3, 3))
     F[:, 0, 0], F[:, 1, 1], F[:, 2, 2] = lam, lam**-0.5, lam**-0.5
@@ -98,7 +98,8 @@ def test_unknown_or_nonphysical_parameters_raise_naming_them(overrides, named):
 # ---------------------------------------------------------------- elasticity
 def test_small_strain_elasticity_gives_E_and_nu():
     mat, eps = Steel304L(), 1e-7
-    F = np.diag([1 + eps, 1.0, 1.0])[None]        # uniaxial strain: s11 = (lam+2mu) eps, s22 = lam eps
+    F = np.diag([1 + eps, 1.0, 1.0])[None]        # uniaxial strain: s11 = (lam+2mu) eps,
+    #                                               s22 = lam eps
     sig = drive_point(mat, F, 1e-6).stress[0]
     nu = sig[1, 1] / (sig[0, 0] + sig[1, 1])
     E = sig[0, 0] * (1 + nu) * (1 - 2 * nu) / (1 - nu) / eps
@@ -150,8 +151,8 @@ def test_quasi_static_uniaxial_flow_curve_follows_eq_11():
     res = drive_point(mat, F, dt)
     s_eq = von_mises(res.stress)
     # Hencky: the equivalent stress is 3 mu times the elastic part of the log strain
-    np.testing.assert_allclose(s_eq, 3 * mat.shear_modulus * (np.log(F[:, 0, 0]) - res.plastic_strain),
-                               rtol=1e-10)
+    elastic_strain = np.log(F[:, 0, 0]) - res.plastic_strain
+    np.testing.assert_allclose(s_eq, 3 * mat.shear_modulus * elastic_strain, rtol=1e-10)
     plastic = res.plastic_strain > 1e-3
     step_rate = np.diff(res.plastic_strain, prepend=0.0) / dt
     expected = sigma_c(mat, res.plastic_strain, mat.T0) + overstress(mat, step_rate)
@@ -184,7 +185,8 @@ def test_rate_law_is_continuous_at_the_transition_rate():
         assert flows[-1] == pytest.approx(float(overstress(mat, rate)), rel=2e-4)
         assert res.plastic_strain[-1] - res.plastic_strain[-2] == pytest.approx(rate * dt, rel=1e-3)
     assert abs(flows[1] - flows[0]) < 4e-3 * flows[0]       # 0.99^(1/20) vs 1.01^(1/5): 0.25 %
-    left, right = overstress(mat, mat.epsdot_t * (1 - 1e-12)), overstress(mat, mat.epsdot_t * (1 + 1e-12))
+    left = overstress(mat, mat.epsdot_t * (1 - 1e-12))
+    right = overstress(mat, mat.epsdot_t * (1 + 1e-12))
     assert right == pytest.approx(left, rel=1e-11)
 
 
@@ -317,7 +319,8 @@ def test_robustness_sweep_rates_temperatures_compression_tension():
         F_old = F
         assert np.all(np.isfinite(stress)) and np.all(np.isfinite(W))
         assert np.all(np.isfinite(internal["wave_speed"])) and np.all(internal["wave_speed"] > 0)
-        p_max, iter_max = max(p_max, pressure(stress).max()), max(iter_max, internal["newton_iterations"].max())
+        p_max = max(p_max, pressure(stress).max())
+        iter_max = max(iter_max, internal["newton_iterations"].max())
     assert p_max > 40e9
     assert iter_max <= 12
     assert np.all(np.isfinite(internal["Fp"]))
@@ -424,15 +427,16 @@ def test_kernel_matches_numpy_reference_one_step(mode):
     mat = Steel304L(erosion_energy=mode)
     m = 500
     internal = random_states(mat, rng, m)
-    ref_state, ref_stress, ref_W = reference.update(mat._par, 1e-8, F := deformations(rng, m, internal),
-                                                    internal)
+    F = deformations(rng, m, internal)
+    ref_state, ref_stress, ref_W = reference.update(mat._par, 1e-8, F, internal)
     stress, W = np.zeros((m, 3, 3)), np.zeros(m)
     mat.update(F, F, 1e-8, internal, stress, W)
     assert np.count_nonzero(internal["newton_iterations"]) > m // 5
     assert_close_per_point(stress, ref_stress, 1e-12, 1e-12 * mat.shear_modulus)
     assert_close_per_point(W, ref_W, 1e-12, 1e-12 * mat.shear_modulus)
     for name, value in ref_state.items():
-        assert_close_per_point(internal[name], value, 1e-12, STATE_ATOL[name] * (1e8 if name == "plastic_rate" else 1))
+        atol = STATE_ATOL[name] / (1e-8 if name == "plastic_rate" else 1.0)
+        assert_close_per_point(internal[name], value, 1e-12, atol)
 
 
 def test_kernel_matches_numpy_reference_along_a_history():

@@ -55,11 +55,12 @@ STATE = {"Fp": (3, 3), "plastic_strain": (), "temperature": (), "plastic_work": 
 
 
 def _require_array(name: str, a, shape: tuple) -> None:
-    if not isinstance(a, np.ndarray) or a.dtype != np.float64 or a.shape != shape \
-            or not a.flags.c_contiguous:
-        got = (f"{type(a).__name__} {getattr(a, 'dtype', '')} {getattr(a, 'shape', '')}"
-               f"{'' if getattr(a, 'flags', None) is None or a.flags.c_contiguous else ' non-contiguous'}")
-        raise ValueError(f"{name} must be a C-contiguous float64 array of shape {shape}, got {got}")
+    if not isinstance(a, np.ndarray):
+        raise ValueError(f"{name} must be a numpy array of shape {shape}, got {type(a).__name__}")
+    if a.dtype != np.float64 or a.shape != shape or not a.flags.c_contiguous:
+        layout = "C-contiguous" if a.flags.c_contiguous else "not C-contiguous"
+        raise ValueError(f"{name} must be a C-contiguous float64 array of shape {shape}, "
+                         f"got {a.dtype} {a.shape} ({layout})")
 
 
 class Steel304L:
@@ -75,7 +76,8 @@ class Steel304L:
     def __init__(self, erosion_energy: str = "stored", **overrides):
         unknown = sorted(set(overrides) - set(PARAMETERS))
         if unknown:
-            raise ValueError(f"Steel304L: unknown parameter(s) {unknown}; valid: {sorted(PARAMETERS)}")
+            raise ValueError(f"Steel304L: unknown parameter(s) {unknown}; "
+                             f"valid: {sorted(PARAMETERS)}")
         if erosion_energy not in EROSION_ENERGIES:
             raise ValueError(f"Steel304L: erosion_energy = {erosion_energy!r}; "
                              f"valid: {sorted(EROSION_ENERGIES)}")
