@@ -218,8 +218,8 @@ class Simulation:
             self.eroded_energy += float(np.sum(mp.volume0[newly] * mp.energy_density[newly]))
             mp.stress[newly] = 0.0
             mp.energy_density[newly] = 0.0
-            nb = self.neighbourhoods
-            self._discard(discarded_points(nb.indptr, nb.indices, mp.failed, self.discarded))
+            indptr, indices = self.support()
+            self._discard(discarded_points(indptr, indices, mp.failed, self.discarded))
 
     def update_neighbourhoods(self) -> None:
         """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed).
@@ -278,6 +278,16 @@ class Simulation:
             self.discarded_kinetic_energy += 0.5 * float(np.sum(self.material_points.mass[newly]
                                                                 * np.sum(v**2, axis=1)))
         self.discarded = discarded
+
+    def support(self) -> tuple[np.ndarray, np.ndarray]:
+        """CSR ``(indptr, indices)`` of the nodes with a non-zero shape function at each point:
+        the max-ent supports, without the extra candidates of the Verlet lists."""
+        inside = self.shape.values != 0
+        counts = np.add.reduceat(inside, self.shape.indptr[:-1]) if len(inside) else 0
+        counts = np.where(np.diff(self.shape.indptr) > 0, counts, 0)
+        indptr = np.zeros(len(self.shape.indptr), dtype=np.intc)
+        np.cumsum(counts, out=indptr[1:])
+        return indptr, self.shape.indices[inside]
 
     def support_radius(self) -> np.ndarray:
         """Max-ent support radius ``h sqrt(-ln tol0 / gamma)`` of each material point [m]."""
