@@ -26,10 +26,12 @@ from scipy.spatial import cKDTree
 from . import _kernels
 from ._threads import using_threads
 
-#: Normalising constant of eq. (3) in 3-D: eroding an eps-ball at a crack front releases the
-#: energy of the ball, (4/3) pi eps^3 W, and creates the crack area of its diametral disk,
-#: pi eps^2, so G = (4/3) eps W (derivation in docs/eigenerosion.md).
-C_3D = 4.0 / 3.0
+#: Normalising constant of eq. (3) in 3-D: the value for which the ball average of the LEFM
+#: mode-I crack-front field returns Griffith's G = K^2 (1 - nu^2) / E, 64 (1 - nu) / (3 (5 - 8 nu)),
+#: at nu = 0.3 (304L, Table 1): 5.744. A pre-cracked strip run by the solver starts its crack at
+#: K_I / K_Ic = 0.93 (H = 6.5 h, eps = 1.2 h), converging to 1 as h -> 0, whereas the geometric
+#: value 4/3 gives 1.93 (docs/eigenerosion.md, docs/eigenerosion_verification.md).
+C_3D = 64.0 * (1.0 - 0.3) / (3.0 * (5.0 - 8.0 * 0.3))
 #: The same argument in 2-D (plane strain, per unit thickness): pi eps^2 W / (2 eps).
 C_2D = math.pi / 2.0
 
@@ -158,7 +160,7 @@ class Eigenerosion:
     """Eigenerosion criterion, eqs. (3)-(5): points with G_p >= G_c fail.
 
     critical_energy_release_rate: G_c [J/m^2]; C: normalising constant of eq. (3) (default
-    ``C_3D`` = 4/3); epsilon: radius of the ball [m] (``from_spacing`` sets it as a multiple of
+    ``C_3D`` = 5.744, the LEFM value at nu = 0.3); epsilon: radius of the ball [m] (``from_spacing`` sets it as a multiple of
     the material-point spacing); skin: Verlet skin of the neighbour list [m] (default 0.3 eps).
     """
 

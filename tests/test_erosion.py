@@ -301,4 +301,4 @@ def test_tip_ball_average_matches_lefm_only_with_the_continuum_constant():
                             c_lefm, eps)[0]
     g_griffith = K**2 * (1 - nu**2) / E_
     assert abs(g / g_griffith - 1) < 0.05
-    assert g * C_3D / c_lefm < 0.3 * g_griffith
+    assert g * (4.0 / 3.0) / c_lefm < 0.3 * g_griffith   # the geometric constant 4/3
