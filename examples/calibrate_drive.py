@@ -46,7 +46,7 @@ def main():
         config["drive"] = {"mode": "paper-literal", "c": float(c)}
         config["run"].update(t_end_s=args.t_end * 1e-6, frames=1, threads=args.threads)
         run_dir = out / f"c_{c:.2f}"
-        run_case(configuration.validate(config), cap_problem.build, run_dir, overwrite=True, progress=True)
+        run_case(configuration.validate(config), cap_problem.build, run_dir, overwrite=True, progress=False)
         v = terminal_velocity(run_dir)
         history.append({"c": float(c), "terminal_velocity_m_per_s": v, "run": str(run_dir)})
         print(f"c = {c:.3f}: terminal witness velocity {v:.1f} m/s")

@@ -14,6 +14,7 @@ import json
 import tomllib
 from pathlib import Path
 
+from .erosion import C_3D
 from .errors import UserError
 
 DEFAULTS: dict[str, dict] = {
@@ -23,7 +24,7 @@ DEFAULTS: dict[str, dict] = {
                  "surface": "mid"},
     "material": {},
     "drive": {"mode": "calibrated"},
-    "erosion": {"enabled": True, "C": 4.0 / 3.0, "epsilon_over_spacing": 1.2},
+    "erosion": {"enabled": True, "C": C_3D, "epsilon_over_spacing": 1.2},
     "solver": {"gamma": 1.8, "tol0": 1e-6, "cfl": 0.3, "skin": 0.3},
     "run": {"t_end_s": 40e-6, "frames": 20, "checkpoint_interval_s": 120.0, "threads": None},
 }

@@ -299,6 +299,9 @@ class Simulation:
         mp = self.material_points
         c = np.broadcast_to(self.material.wave_speed(mp.internal), (len(mp),))
         intact = ~mp.failed
+        if not np.any(intact):
+            raise SimulationError("every material point has failed", step=self.step_count,
+                                  time=self.time)
         return float(self.problem.cfl * np.min(self._critical_length[intact] / c[intact]))
 
     def internal_energy(self) -> float:
