@@ -114,8 +114,7 @@ class FacetPressure:
     centroid from the axis in that configuration (fixed, Lagrangian: the load travels with the
     material); when None, r is taken from the current positions at every call.
     owners : (K,) the material point each facet bounds (``Discretisation.facet_owner``); when
-    given, a facet whose material point has failed carries no load (eroded material exposes no
-    surface for the pressure to act on, and its nodes may keep only a vanishing mass).
+    given, the facets of ``discarded`` points carry no load (see :meth:`add_nodal_forces`).
 
     The force on a facet is -p A, A its current outward area vector (so it follows the facet as
     it moves and rotates), shared equally by its 3 vertices (consistent for a linear
@@ -178,15 +177,18 @@ class FacetPressure:
         self._check_x(x)
         return -self.facet_pressure(t, x)[:, None] * self.area_vectors(x)
 
-    def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, failed=None) -> None:
+    def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, discarded=None) -> None:
         """Add the drive's nodal forces at time ``t`` [s] and positions ``x`` (N, 3) [m] to ``f``
-        (N, 3) [N], in place. ``failed`` (M,) bool: eroded material points, whose facets carry
-        no load (needs ``owners``)."""
+        (N, 3) [N], in place. ``discarded`` (M,) bool: material points that have left the
+        nodal mass; their facets carry no load (needs ``owners``). Eroded points still attached
+        to the body are pushed like intact ones: their mass stays on the nodes (seizing
+        contact passes their momentum on), whereas the nodes of a discarded point may keep only
+        the vanishing mass of distant supports, which a pressure would fling off."""
         if f.shape != x.shape:
             raise ValueError(f"f must have the shape of x {x.shape}, got {f.shape}")
         forces = self.facet_forces(t, x)
-        if failed is not None and self.owners is not None:
-            forces[failed[self.owners]] = 0.0
+        if discarded is not None and self.owners is not None:
+            forces[discarded[self.owners]] = 0.0
         f[:self._share.shape[0]] += self._share @ forces
 
     def power(self, t: float, x: np.ndarray, v: np.ndarray) -> float:

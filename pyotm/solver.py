@@ -29,8 +29,8 @@ class Problem:
     nodes, material_points : the discretisation (``pyotm.discretisation``); velocity boundary
     conditions are the ``fixed`` / ``prescribed_velocity`` arrays of ``nodes``.
     material : a constitutive model (``pyotm.material`` protocol).
-    tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes, failed)`` adding nodal forces
-    (e.g. a facet pressure; ``failed`` is the erosion mask of the material points).
+    tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes, discarded)`` adding nodal
+    forces (e.g. a facet pressure; ``discarded``: the points that have left the nodal mass).
     erosion : optional eigenerosion model (Algorithm 1, lines 7-8).
     gamma, tol0 : max-ent locality ``beta = gamma / h^2`` and support cut-off (pyotm.maxent).
     cfl : Courant number of the stable time step ``dt = cfl min_p h_p / c_p``.
@@ -129,9 +129,10 @@ class Simulation:
                                                                    self._force_external)
             self._force_external.fill(0.0)
             for traction in self.problem.tractions:
-                traction.add_nodal_forces(self.time, nodes.x, self._force_external, mp.failed)
-            self.force += self._force_external
+                traction.add_nodal_forces(self.time, nodes.x, self._force_external, self.discarded)
             has_mass = nodes.mass > 0
+            self._force_external[~has_mass] = 0.0  # a node without mass carries no load
+            self.force += self._force_external
             self.acceleration = np.zeros_like(nodes.x)
             self.acceleration[has_mass] = self.force[has_mass] / nodes.mass[has_mass, None]
 
@@ -268,15 +269,17 @@ class Simulation:
 
     # ---------------------------------------------------------------- derived quantities
     def _discard(self, discarded: np.ndarray, shape=None) -> None:
-        """Make ``discarded`` the discarded set; book the kinetic energy the new ones carried
-        away, ``1/2 m_p |v_p|^2`` with ``v_p`` interpolated by ``shape`` (default: current)."""
+        """Make ``discarded`` the discarded set; book the kinetic energy the new ones take off the
+        nodes, ``1/2 m_p sum_a N_a |v_a|^2`` with the ``N_a`` of ``shape`` (default: current)
+        that lumped their mass."""
         newly = np.flatnonzero(discarded & ~self.discarded)
         if len(newly):
             shape = self.shape if shape is None else shape
-            rows = [np.arange(shape.indptr[p], shape.indptr[p + 1]) for p in newly]
-            v = np.array([shape.values[k] @ self.nodes.v[shape.indices[k]] for k in rows])
-            self.discarded_kinetic_energy += 0.5 * float(np.sum(self.material_points.mass[newly]
-                                                                * np.sum(v**2, axis=1)))
+            speed2 = np.sum(self.nodes.v**2, axis=1)
+            lumped = [shape.values[shape.indptr[p]:shape.indptr[p + 1]]
+                      @ speed2[shape.indices[shape.indptr[p]:shape.indptr[p + 1]]] for p in newly]
+            self.discarded_kinetic_energy += 0.5 * float(np.dot(self.material_points.mass[newly],
+                                                                lumped))
         self.discarded = discarded
 
     def support(self) -> tuple[np.ndarray, np.ndarray]:
