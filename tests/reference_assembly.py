@@ -33,3 +33,10 @@ def neo_hookean(mu, lam, F):
     stress = (mu * (B - I) + lam * np.log(J)[:, None, None] * I) / J[:, None, None]
     W = 0.5 * mu * (np.trace(B, axis1=1, axis2=2) - 3) - mu * np.log(J) + 0.5 * lam * np.log(J) ** 2
     return stress, W
+
+
+def stress_work_increment(F_old, F_new, stress_old, stress_new):
+    def piola(F, sigma):
+        return np.linalg.det(F)[:, None, None] * sigma @ np.swapaxes(np.linalg.inv(F), 1, 2)
+
+    return 0.5 * np.einsum("pij,pij->p", piola(F_old, stress_old) + piola(F_new, stress_new), F_new - F_old)

@@ -125,3 +125,36 @@ def test_f2py_copy_report_catches_a_copy(capfd):
     capfd.readouterr()
     _kernels.interpolate_to_points(indptr, indices, np.ones(1), u_nodes, out)
     assert "copied an array" in capfd.readouterr().err
+
+
+def test_stress_work_increment_matches_numpy(random_problem, no_array_copies):
+    p = random_problem
+    rng = np.random.default_rng(5)
+    F_new = p["F"] + 0.01 * rng.normal(size=p["F"].shape)
+    stress_new = p["stress"] + 0.1 * np.swapaxes(p["stress"], 1, 2)
+    out = np.empty(p["m"])
+    with no_array_copies():
+        assembly.stress_work_increment(p["F"], F_new, p["stress"], stress_new, out)
+    expected = ref.stress_work_increment(p["F"], F_new, p["stress"], stress_new)
+    np.testing.assert_allclose(out, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
+
+
+def test_stress_work_along_a_path_is_the_strain_energy_of_a_hyperelastic_solid():
+    """sum of 1/2 (P_k + P_k+1) : dF over a path = W(F_end) - W(I) to O(dF^2) (trapezoidal rule)."""
+    material = NeoHookean(E=200e9, nu=0.3, density=8000.0)
+    F_end = np.array([[1.08, 0.05, 0.0], [-0.02, 0.95, 0.03], [0.01, 0.0, 1.04]])
+    errors = []
+    for steps in (20, 40):
+        path = [np.eye(3) + s * (F_end - np.eye(3)) for s in np.linspace(0, 1, steps + 1)]
+        stress, W = np.empty((1, 3, 3)), np.empty(1)
+        work, previous = 0.0, None
+        for F in path:
+            material.update(F[None], F[None], 0.0, {}, stress, W)
+            current = stress.copy()
+            if previous is not None:
+                dw = np.empty(1)
+                assembly.stress_work_increment(previous[0], F[None], previous[1], current, dw)
+                work += dw[0]
+            previous = (F[None].copy(), current)
+        errors.append(abs(work - W[0]) / W[0])
+    assert errors[-1] < 1e-4 and 3.5 < errors[0] / errors[1] < 4.5  # second order

@@ -136,3 +136,18 @@ def test_unknown_option_exits_2():
     with pytest.raises(SystemExit) as exit_info:
         cli.main([*TINY, "--no-such-option"])
     assert exit_info.value.code == 2
+
+
+def test_report_regenerates_plots_of_a_finished_or_partial_run(tiny_run, tmp_path, capsys):
+    for name in ("velocity.png", "report.txt"):
+        (tiny_run / name).unlink()
+    assert cli.main(["report", str(tiny_run)]) == 0
+    assert "energy balance error" in capsys.readouterr().out
+    assert (tiny_run / "velocity.png").is_file() and (tiny_run / "report.txt").is_file()
+    partial = tmp_path / "partial"
+    partial.mkdir()
+    for name in ("velocity.csv", "energies.csv"):
+        (partial / name).write_text((tiny_run / name).read_text())
+    assert cli.main(["report", str(partial)]) == 0
+    assert "partial" in (partial / "report.txt").read_text()
+    assert cli.main(["report", str(tmp_path / "nowhere")]) == 2
