@@ -23,6 +23,7 @@ subroutine nodal_mass_and_force(n, m, nnz, node_ptr, entry, entry_row, values, g
     fa = 0d0
     do j = node_ptr(a) + 1, node_ptr(a + 1)
       k = entry(j) + 1
+      if (values(k) == 0d0) cycle  ! a Verlet candidate outside the support (grad N = 0 too)
       p = entry_row(j) + 1
       ma = ma + mass_weight(p) * values(k)
       fa = fa - force_weight(p) * matmul(stress(:, :, p), gradients(:, k))
@@ -49,6 +50,7 @@ subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gradien
     xp = 0d0
     df = 0d0
     do k = indptr(p) + 1, indptr(p + 1)
+      if (values(k) == 0d0) cycle  ! a Verlet candidate outside the support (grad N = 0 too)
       a = indices(k) + 1
       xp = xp + values(k) * x_nodes(:, a)
       do i = 1, 3

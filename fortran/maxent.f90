@@ -16,13 +16,14 @@
 ! (Verlet) list holds, and the sums run over the kept nodes in the order of the row.
 ! lam (in: warm start, out: converged) is the physical multiplier lambda [1/m]. status(p):
 ! 0 converged, 1 no convergence in max_iter Newton iterations, 2 line search stalled,
-! 3 J singular at the solution, 4 fewer than 4 nodes within the support radius.
-subroutine maxent_shape_functions(m, n, nnz, x, xa, h, gamma, cutoff2, indptr, indices, tol, &
-                                  max_iter, lam, values, gradients, iterations, status)
+! 3 J singular at the solution, 4 fewer than 4 nodes within the support radius. Rows of points
+! with active(p) = 0 are set to zero and skipped (status 0, no iterations).
+subroutine maxent_shape_functions(m, n, nnz, x, xa, h, gamma, cutoff2, indptr, indices, active, &
+                                  tol, max_iter, lam, values, gradients, iterations, status)
   implicit none
   integer, intent(in) :: m, n, nnz, max_iter
   real(8), intent(in) :: x(3, m), xa(3, n), h(m), gamma, cutoff2, tol
-  integer, intent(in) :: indptr(m + 1), indices(nnz)
+  integer, intent(in) :: indptr(m + 1), indices(nnz), active(m)
   real(8), intent(inout) :: lam(3, m), values(nnz), gradients(3, nnz)
   integer, intent(inout) :: iterations(m), status(m)
   integer :: p, k, kept, longest
@@ -39,19 +40,22 @@ subroutine maxent_shape_functions(m, n, nnz, x, xa, h, gamma, cutoff2, indptr, i
   !$omp do schedule(dynamic, 64)
   do p = 1, m
     kept = 0
+    iterations(p) = 0
+    status(p) = 0
     do k = indptr(p) + 1, indptr(p + 1)
-      d = (x(:, p) - xa(:, indices(k) + 1)) / h(p)
       values(k) = 0d0
       gradients(:, k) = 0d0
+      if (active(p) == 0) cycle  ! an inactive point gets a row of zeros
+      d = (x(:, p) - xa(:, indices(k) + 1)) / h(p)
       if (dot_product(d, d) <= cutoff2) then
         kept = kept + 1
         dh(:, kept) = d
         slot(kept) = k
       end if
     end do
+    if (active(p) == 0) cycle
     if (kept < 4) then
       status(p) = 4
-      iterations(p) = 0
       cycle
     end if
     lh = lam(:, p) * h(p)

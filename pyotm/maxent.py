@@ -71,7 +71,7 @@ def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius, workers: int 
 
 
 def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=None, lam0=None,
-                    threads=None, strict=True) -> ShapeFunctions:
+                    threads=None, strict=True, skip=None) -> ShapeFunctions:
     """Local max-ent shape functions N_a and gradients grad N_a at ``points``.
 
     N_a(x) = exp(-beta |x - x_a|^2 + lam . (x - x_a)) / Z(x, lam), beta = gamma / h^2, with lam
@@ -94,6 +94,8 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         previous call); default zero.
     threads : optional number of OpenMP threads for this call (and of kd-tree workers); default
         the current OpenMP setting.
+    skip : optional (M,) bool, points not to compute (their rows are zeros, status 0), e.g.
+        points that have left the simulation.
     strict : if False, a point where Newton fails (or with fewer than 4 nodes within its support)
         does not raise: its row is all zeros and ``status`` says why (``STATUS_TEXT``).
 
@@ -129,8 +131,9 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         gradients = np.empty((nnz, 3))
         iterations = np.zeros(m, dtype=np.intc)
         status = np.zeros(m, dtype=np.intc)
+        active = np.ones(m, dtype=np.intc) if skip is None else _skip_mask(skip, m)
         _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, -np.log(tol0) / gamma,
-                                        indptr, indices, RESIDUAL_TOL,
+                                        indptr, indices, active, RESIDUAL_TOL,
                                         MAX_ITERATIONS, lam.T, values, gradients.T, iterations,
                                         status)
     failed = np.flatnonzero(status)
@@ -150,6 +153,13 @@ def _check_neighbour_counts(indptr, radius):
         raise ValueError(f"point {p} has {int(counts[p])} neighbours (at least 4 non-coplanar "
                          f"ones are needed; support radius {radius[p]:.3g} m); {few.size} points "
                          f"have fewer than 4")
+
+
+def _skip_mask(skip, m):
+    skip = np.asarray(skip)
+    if skip.shape != (m,) or skip.dtype != np.bool_:
+        raise ValueError(f"skip must be a bool array of shape ({m},), got {skip.dtype} {skip.shape}")
+    return np.ascontiguousarray(~skip, dtype=np.intc)
 
 
 def _coordinates(name, x):

@@ -155,8 +155,11 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
         velocity.close()
         energies.close()
     wall = wall_clock.perf_counter() - started
-    fragments = find_fragments(sim.material_points.x, sim.material_points.volume,
-                               sim.material_points.failed)
+    if status == "failed":  # the state in memory is the broken one: use the last good one
+        _, mp, _, _, _ = load_checkpoint(out / CHECKPOINT)
+    else:
+        mp = sim.material_points
+    fragments = find_fragments(mp.x, mp.volume, mp.failed)
     if status == "finished":
         _write_frame(sim, case, frames, fragment_id=fragments.labels)
     summary = _summarise(sim, case, config, out, status, error, wall,

@@ -145,11 +145,14 @@ class Simulation:
         tests/test_solver_elastic.py::test_wave_speed). ``v_k`` is thus the velocity of the
         interval ``(t_k-1, t_k)``; the velocity at ``t_k`` is ``v_k + dt_k-1 / 2 a_k``, and it
         gives the kinetic energy of the balance recorded in ``energies`` for time ``t_k``.
+        A node on which no point lumps any mass (every point around it discarded) has no
+        momentum and stays where it is, so that it cannot trigger neighbour rebuilds by drifting.
         """
         with self._timed("kinematics"):
             nodes = self.nodes
             self._record_energies()
             v = nodes.v + 0.5 * (dt + self._dt_previous) * self.acceleration
+            v[nodes.mass == 0] = 0.0  # no point lumps mass on it (all discarded): no momentum
             v[nodes.fixed] = nodes.prescribed_velocity[nodes.fixed]
             displacement = dt * v
             nodes.x += displacement
@@ -250,7 +253,8 @@ class Simulation:
             try:
                 shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
                                                     tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
-                                                    lam0=self._lam, strict=False)
+                                                    lam0=self._lam, strict=False,
+                                                    skip=self.discarded)
             except ValueError as error:
                 raise SimulationError(f"max-ent shape functions failed: {error}",
                                       step=self.step_count, time=self.time) from error

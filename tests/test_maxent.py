@@ -275,3 +275,17 @@ def test_coplanar_neighbours_raise():
 def test_bad_threads_raise(threads):
     with pytest.raises(ValueError, match="threads"):
         maxent.shape_functions(NODES, POINTS, H, threads=threads)
+
+
+def test_skipped_points_get_rows_of_zeros_and_others_are_unchanged(jittered):
+    nodes, points, spacing, sf = jittered
+    skip = np.zeros(len(points), dtype=bool)
+    skip[::3] = True
+    part = maxent.shape_functions(nodes, points, spacing, skip=skip)
+    rows = np.repeat(skip, np.diff(part.indptr))
+    assert not np.any(part.values[rows]) and not np.any(part.gradients[rows])
+    assert np.array_equal(part.values[~rows], sf.values[~rows])
+    assert np.array_equal(part.gradients[~rows], sf.gradients[~rows])
+    assert not np.any(part.iterations[skip]) and not np.any(part.status)
+    with pytest.raises(ValueError, match="skip"):
+        maxent.shape_functions(nodes, points, spacing, skip=skip[:-1])
