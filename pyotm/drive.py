@@ -114,7 +114,7 @@ class FacetPressure:
     centroid from the axis in that configuration (fixed, Lagrangian: the load travels with the
     material); when None, r is taken from the current positions at every call.
     owners : (K,) the material point each facet bounds (``Discretisation.facet_owner``); when
-    given, the facets of ``discarded`` points carry no load (see :meth:`add_nodal_forces`).
+    given, the facets of ``failed`` points carry no load (see :meth:`add_nodal_forces`).
 
     The force on a facet is -p A, A its current outward area vector (so it follows the facet as
     it moves and rotates), shared equally by its 3 vertices (consistent for a linear
@@ -177,18 +177,18 @@ class FacetPressure:
         self._check_x(x)
         return -self.facet_pressure(t, x)[:, None] * self.area_vectors(x)
 
-    def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, discarded=None) -> None:
+    def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, failed=None) -> None:
         """Add the drive's nodal forces at time ``t`` [s] and positions ``x`` (N, 3) [m] to ``f``
-        (N, 3) [N], in place. ``discarded`` (M,) bool: material points that have left the
-        nodal mass; their facets carry no load (needs ``owners``). Eroded points still attached
-        to the body are pushed like intact ones: their mass stays on the nodes (seizing
-        contact passes their momentum on), whereas the nodes of a discarded point may keep only
-        the vanishing mass of distant supports, which a pressure would fling off."""
+        (N, 3) [N], in place. ``failed`` (M,) bool: eroded material points; their facets carry
+        no load (needs ``owners``). Eroded material has no strength and exposes no surface to
+        the gas; pushing the strengthless debris instead (until it is discarded) drives it into
+        the intact material behind it and inverts points there (seen in the `default` cap at
+        11.5 µs), and the nodes of debris may keep only the vanishing mass of distant supports."""
         if f.shape != x.shape:
             raise ValueError(f"f must have the shape of x {x.shape}, got {f.shape}")
         forces = self.facet_forces(t, x)
-        if discarded is not None and self.owners is not None:
-            forces[discarded[self.owners]] = 0.0
+        if failed is not None and self.owners is not None:
+            forces[failed[self.owners]] = 0.0
         f[:self._share.shape[0]] += self._share @ forces
 
     def power(self, t: float, x: np.ndarray, v: np.ndarray) -> float:

@@ -29,8 +29,8 @@ class Problem:
     nodes, material_points : the discretisation (``pyotm.discretisation``); velocity boundary
     conditions are the ``fixed`` / ``prescribed_velocity`` arrays of ``nodes``.
     material : a constitutive model (``pyotm.material`` protocol).
-    tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes, discarded)`` adding nodal
-    forces (e.g. a facet pressure; ``discarded``: the points that have left the nodal mass).
+    tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes, failed)`` adding nodal
+    forces (e.g. a facet pressure; ``failed``: the erosion mask of the material points).
     erosion : optional eigenerosion model (Algorithm 1, lines 7-8).
     gamma, tol0 : max-ent locality ``beta = gamma / h^2`` and support cut-off (pyotm.maxent).
     cfl : Courant number of the stable time step ``dt = cfl min_p h_p / c_p``.
@@ -129,7 +129,7 @@ class Simulation:
                                                                    self._force_external)
             self._force_external.fill(0.0)
             for traction in self.problem.tractions:
-                traction.add_nodal_forces(self.time, nodes.x, self._force_external, self.discarded)
+                traction.add_nodal_forces(self.time, nodes.x, self._force_external, mp.failed)
             has_mass = nodes.mass > 0
             self._force_external[~has_mass] = 0.0  # a node without mass carries no load
             self.force += self._force_external

@@ -242,3 +242,25 @@ def test_invalid_arguments_raise():
         drive.add_nodal_forces(0.0, x, np.zeros((len(x), 2)))
     with pytest.raises(ValueError, match="x must"):
         drive.add_nodal_forces(0.0, x[:5], np.zeros((5, 3)))
+
+
+def test_facets_of_failed_points_carry_no_load():
+    d = from_tetrahedra(*box_mesh((1.0, 1.0, 1.0), (2, 2, 2)), density=1.0)
+    bottom = np.all(np.isclose(d.nodes.x[d.facets][:, :, 2], 0.0), axis=1)
+
+    class Uniform:
+        def pressure(self, r, t):
+            return np.full(np.shape(r), 5.0)
+
+    drive = D.FacetPressure(d.facets[bottom], Uniform(), owners=d.facet_owner[bottom])
+    failed = np.zeros(len(d.material_points), dtype=bool)
+    f = np.zeros_like(d.nodes.x)
+    drive.add_nodal_forces(0.0, d.nodes.x, f, failed)
+    np.testing.assert_allclose(f.sum(axis=0), [0.0, 0.0, 5.0], rtol=1e-14, atol=1e-14)  # p A, +z
+    failed[d.facet_owner[bottom][:3]] = True  # the points under three of the 8 bottom facets fail
+    g = np.zeros_like(d.nodes.x)
+    drive.add_nodal_forces(0.0, d.nodes.x, g, failed)
+    area = np.linalg.norm(drive.area_vectors(d.nodes.x), axis=1)
+    lost = area[failed[d.facet_owner[bottom]]].sum()
+    assert lost > 0
+    np.testing.assert_allclose(g.sum(axis=0), [0.0, 0.0, 5.0 * (1.0 - lost)], rtol=1e-14, atol=1e-14)

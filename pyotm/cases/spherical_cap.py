@@ -264,7 +264,7 @@ class CapGeometry:
                        **parameters) -> FacetPressure:
         """Explosive drive on the back facets, eqs. (6)-(8) (see :mod:`pyotm.drive`), with r the
         distance from the z axis in the reference configuration ``disc.nodes.x``; the facets of
-        discarded material points carry no load."""
+        eroded material points carry no load."""
         law = friedlander(mode, **{"R_l": self.in_plane_radius, **parameters})
         back = self.back_facet_mask(disc)
         return FacetPressure(disc.facets[back], law, reference_x=disc.nodes.x.copy(),
