@@ -118,8 +118,10 @@ def main(argv=None) -> int:
         print("pyotm: interrupted; resume with --resume", file=sys.stderr)
         return 130
     out = args.resume or args.out
+    v_mid = summary["v_mid_final_m_per_s"]
     print(f"done: {summary['n_steps']} steps, t = {summary['t_end_s'] * 1e6:.2f} µs, "
-          f"witness velocity {summary['v_mid_final_m_per_s']:.0f} m/s, "
+          f"witness velocity {'n/a' if v_mid is None else f'{v_mid:.0f} m/s'}"
+          f"{' (witness ring eroded)' if summary['witness_eroded'] else ''}, "
           f"{summary['n_fragments']} fragments, eroded mass {summary['eroded_mass_fraction']:.1%}; "
           f"outputs in {out}")
     return 0

@@ -54,9 +54,15 @@ def make_report(run_dir) -> Path:
     lines = [f"pyotm run {run_dir}", f"status: {summary.get('status', 'partial (no summary.json)')}"]
     if velocity is not None:
         _plot_velocity(run_dir / "velocity.png", velocity, reference)
-        lines.append(f"witness velocity at t = {velocity['t_s'][-1] * 1e6:.2f} us: "
-                     f"{velocity['v_mid_m_per_s'][-1]:.1f} m/s (measured terminal "
-                     f"{reference.get('terminal_velocity_m_per_s', float('nan')):.0f} m/s)")
+        finite = np.isfinite(velocity["v_mid_m_per_s"])
+        if finite.any():
+            last = np.flatnonzero(finite)[-1]
+            lines.append(f"witness velocity at t = {velocity['t_s'][last] * 1e6:.2f} us: "
+                         f"{velocity['v_mid_m_per_s'][last]:.1f} m/s (measured terminal "
+                         f"{reference.get('terminal_velocity_m_per_s', float('nan')):.0f} m/s)")
+        if not finite[-1]:
+            lines.append("the witness ring was eroded away (no mass left on its nodes) after "
+                         f"t = {velocity['t_s'][last if finite.any() else 0] * 1e6:.2f} us")
     if energies is not None:
         _plot_energies(run_dir / "energies.png", energies)
         error = energy_balance_error(energies)

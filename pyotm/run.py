@@ -56,10 +56,12 @@ class Case:
 
 
 def witness_velocity(sim: Simulation, case: Case) -> float:
-    """Eq. (14): momentum-weighted axial velocity of the witness nodes [m/s]."""
+    """Eq. (14): momentum-weighted axial velocity of the witness nodes [m/s]; NaN once no mass
+    is left on them (the material of the witness ring has been eroded and discarded)."""
     a = case.witness_nodes
     m = sim.nodes.mass[a]
-    return float(np.sum(m * (sim.nodes.v[a] @ case.axis)) / np.sum(m))
+    total = np.sum(m)
+    return float(np.sum(m * (sim.nodes.v[a] @ case.axis)) / total) if total > 0 else float("nan")
 
 
 def energy_row(sim: Simulation) -> dict:
@@ -126,6 +128,7 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
     steps_at_start = sim.step_count
     bar = _progress_bar(progress, t_end, sim.time)
     status, error = "finished", None
+    witness_lost = False
     try:
         if not resumed:
             _write_frame(sim, case, frames)
@@ -134,7 +137,13 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
         while sim.time < t_end * (1 - 1e-12):
             t_before = sim.time
             sim.step()
-            velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": witness_velocity(sim, case)})
+            v_mid = witness_velocity(sim, case)
+            if np.isnan(v_mid) and not witness_lost:
+                witness_lost = True
+                log.warning("no mass is left on the witness nodes at t = %.3e s: their material "
+                            "has been eroded and discarded; velocity.csv records NaN from now on",
+                            sim.time)
+            velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": v_mid})
             energies.append(energy_row(sim))
             if next_frame < len(frame_times) and sim.time >= frame_times[next_frame] * (1 - 1e-12):
                 if sim.time < t_end * (1 - 1e-12):  # the last frame, with fragments, comes below
@@ -198,9 +207,11 @@ def _summarise(sim, case, config, out, status, error, wall, steps, fragments) ->
     failed_mass = float(mp.mass[mp.failed].sum())
     discarded_mass = float(mp.mass[sim.discarded].sum())
     rows = _read_velocity(out / "velocity.csv")
+    finite = rows[np.isfinite(rows)]
     summary = {
         "status": status, "error": error,
-        "v_mid_final_m_per_s": float(rows[-1]) if len(rows) else None,
+        "v_mid_final_m_per_s": float(finite[-1]) if len(finite) else None,
+        "witness_eroded": bool(len(rows) and not np.isfinite(rows[-1])),
         "fragment_radius_mean_mm": stats["disk_radius_mean"] * 1e3,
         "fragment_radius_std_mm": stats["disk_radius_std"] * 1e3,
         "n_fragments": stats["fragments"],
