@@ -17,16 +17,17 @@ from pyotm.material import NeoHookean
 from pyotm.solver import Problem, Simulation
 
 
-def build(cells, gamma, threads):
+def build(cells, gamma, skin, threads):
     material = NeoHookean(E=200e9, nu=0.3, density=8000.0)
     d = from_tetrahedra(*box_mesh((1.0, 1.0, 1.0), (cells,) * 3), density=material.density)
     rng = np.random.default_rng(0)
     d.nodes.v[:] = rng.normal(scale=1.0, size=d.nodes.v.shape)  # small random motion
-    return Simulation(Problem(d.nodes, d.material_points, material, gamma=gamma), threads=threads)
+    return Simulation(Problem(d.nodes, d.material_points, material, gamma=gamma, skin=skin),
+                      threads=threads)
 
 
-def measure(cells, steps, gamma, threads):
-    sim = build(cells, gamma, threads)
+def measure(cells, steps, gamma, skin, threads):
+    sim = build(cells, gamma, skin, threads)
     sim.step()  # warm-up: first rebuild and Newton from a cold start are not steady-state costs
     sim.timings.clear()
     builds = sim.neighbourhoods.builds
@@ -46,13 +47,15 @@ def main():
     parser.add_argument("--cells", type=int, default=16, help="cells per edge (6 tets per cell)")
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--gamma", type=float, default=1.8)
+    parser.add_argument("--skin", type=float, nargs="+", default=[0.3],
+                        help="Verlet skins to compare in one run (fraction of the support radius)")
     args = parser.parse_args()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     print(f"machine: {platform.processor() or platform.machine()}, commit {commit}, gamma {args.gamma}")
-    for threads in (1, 2):
-        r = measure(args.cells, args.steps, args.gamma, threads)
+    for skin, threads in ((skin, threads) for skin in args.skin for threads in (1, 2)):
+        r = measure(args.cells, args.steps, args.gamma, skin, threads)
         phases = ", ".join(f"{k} {100 * v:.0f}%" for k, v in sorted(r["phases"].items(), key=lambda kv: -kv[1]))
-        print(f"threads {threads}: {r['points']} material points, {r['nodes']} nodes, "
+        print(f"skin {skin}, threads {threads}: {r['points']} material points, {r['nodes']} nodes, "
               f"{r['neighbours']:.1f} nodes per point, {r['rebuilds']} rebuilds in {args.steps} steps: "
               f"{r['rate']:.3g} material-point steps/s ({phases})")
 

@@ -35,17 +35,20 @@ subroutine nodal_mass_and_force(n, m, nnz, node_ptr, entry, entry_row, values, g
 end subroutine nodal_mass_and_force
 
 ! Material-point update (Algorithm 1, lines 4-5): x_p <- sum_a N_a(x_p) x_a,k+1,
-! dF = sum_a x_a,k+1 (x) grad N_a(x_p), F_new = dF F_old, V <- det(dF) V; jac = det(dF).
+! dF = sum_a x_a,k+1 (x) grad N_a(x_p), F_new = dF F_old, V <- det(dF) V; jac = det(dF);
+! and the smallest and largest principal stretches of F_new (square roots of the eigenvalues
+! of F F^T), which scale the CFL length and the max-ent spacing of the point.
 subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gradients, x_nodes, &
-                                     x_points, f_old, f_new, volume, jac)
+                                     x_points, f_old, f_new, volume, jac, stretch_min, stretch_max)
   implicit none
   integer, intent(in) :: n, m, nnz
   integer, intent(in) :: indptr(m + 1), indices(nnz)
   real(8), intent(in) :: values(nnz), gradients(3, nnz), x_nodes(3, n), f_old(3, 3, m)
   real(8), intent(inout) :: x_points(3, m), f_new(3, 3, m), volume(m), jac(m)
+  real(8), intent(inout) :: stretch_min(m), stretch_max(m)
   integer :: p, k, a, i
-  real(8) :: xp(3), df(3, 3), det
-  !$omp parallel do private(p, k, a, i, xp, df, det) schedule(static)
+  real(8) :: xp(3), df(3, 3), det, ft(3, 3), lam2(3), axes(3, 3)
+  !$omp parallel do private(p, k, a, i, xp, df, det, ft, lam2, axes) schedule(static)
   do p = 1, m
     xp = 0d0
     df = 0d0
@@ -62,9 +65,13 @@ subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gradien
         + df(1, 3) * (df(2, 1) * df(3, 2) - df(2, 2) * df(3, 1))
     x_points(:, p) = xp
     ! Stored blocks are transposes (fortran/README.md): (dF F)^T = F^T dF^T.
-    f_new(:, :, p) = matmul(f_old(:, :, p), transpose(df))
+    ft = matmul(f_old(:, :, p), transpose(df))
+    f_new(:, :, p) = ft
     volume(p) = det * volume(p)
     jac(p) = det
+    call tensor_sym_eig3(matmul(transpose(ft), ft), lam2, axes)  ! F F^T from the stored F^T
+    stretch_min(p) = sqrt(max(minval(lam2), 0d0))
+    stretch_max(p) = sqrt(max(maxval(lam2), 0d0))
   end do
   !$omp end parallel do
 end subroutine material_point_kinematics

@@ -21,14 +21,16 @@ def nodal_mass_and_force(neighbourhoods, shape, mass_weight, force_weight, stres
                                   nodal_mass, force.T)
 
 
-def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, jacobian):
+def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, jacobian,
+                              stretch_min, stretch_max):
     """Algorithm 1, lines 4-5: move the material points with the nodes and update ``F`` and ``V``.
 
-    ``x_points``, ``F_new``, ``volume`` and ``jacobian = det(dF)`` are written in place.
+    ``x_points``, ``F_new``, ``volume``, ``jacobian = det(dF)`` and the smallest and largest
+    principal stretches of ``F_new`` (``stretch_min``, ``stretch_max``) are written in place.
     """
     _kernels.material_point_kinematics(shape.indptr, shape.indices, shape.values,
                                        shape.gradients.T, x_nodes.T, x_points.T, F_old.T,
-                                       F_new.T, volume, jacobian)
+                                       F_new.T, volume, jacobian, stretch_min, stretch_max)
 
 
 def interpolate_to_points(shape, u_nodes, out=None):

@@ -25,7 +25,7 @@ DEFAULTS: dict[str, dict] = {
     "material": {},
     "drive": {"mode": "calibrated"},
     "erosion": {"enabled": True, "C": C_3D, "epsilon_over_spacing": 1.2},
-    "solver": {"gamma": 1.8, "tol0": 1e-6, "cfl": 0.3, "skin": 0.3},
+    "solver": {"gamma": 1.8, "tol0": 1e-6, "cfl": 0.3, "skin": 0.15},
     "run": {"t_end_s": 40e-6, "frames": 20, "checkpoint_interval_s": 120.0, "threads": None},
 }
 

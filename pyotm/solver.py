@@ -45,7 +45,7 @@ class Problem:
     gamma: float = 1.8
     tol0: float = 1e-6
     cfl: float = 0.3
-    skin: float = 0.3
+    skin: float = 0.15
 
     def __post_init__(self):
         for name, value, ok, valid in (("gamma", self.gamma, self.gamma > 0, "> 0"),
@@ -90,6 +90,9 @@ class Simulation:
         self._stress_old = np.empty_like(mp.stress)
         self._work_increment = np.empty(len(mp))
         self._spacing0 = mp.spacing.copy()
+        stretch_squared = np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))
+        self._stretch_min = np.sqrt(stretch_squared[:, 0])
+        self._stretch_max = np.sqrt(stretch_squared[:, -1])
         self._force_external = np.zeros_like(self.nodes.x)
         self._force_external_previous = np.zeros_like(self.nodes.x)
         self._displacement_previous = np.zeros_like(self.nodes.x)
@@ -179,10 +182,11 @@ class Simulation:
             mp = self.material_points
             self._F_old[...] = mp.F
             frozen = np.flatnonzero(self.discarded)  # rows of zeros: they keep their last state
-            kept = mp.x[frozen], mp.volume[frozen]
+            kept = mp.x[frozen], mp.volume[frozen], self._stretch_min[frozen], self._stretch_max[frozen]
             assembly.material_point_kinematics(self.shape, self.nodes.x, mp.x, self._F_old, mp.F,
-                                               mp.volume, self._jacobian)
-            mp.x[frozen], mp.volume[frozen] = kept
+                                               mp.volume, self._jacobian, self._stretch_min,
+                                               self._stretch_max)
+            mp.x[frozen], mp.volume[frozen], self._stretch_min[frozen], self._stretch_max[frozen] = kept
             mp.F[frozen] = self._F_old[frozen]
             bad = ~(self._jacobian > 0) & ~mp.failed
             if np.any(bad):
@@ -234,9 +238,8 @@ class Simulation:
         """
         with self._timed("neighbours"):
             mp = self.material_points
-            stretch_squared = np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))
-            np.multiply(self._spacing0, np.sqrt(stretch_squared[:, -1]), out=mp.spacing)
-            self._critical_length = mp.length0 * np.sqrt(stretch_squared[:, 0])
+            np.multiply(self._spacing0, self._stretch_max, out=mp.spacing)
+            self._critical_length = mp.length0 * self._stretch_min
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius())
 
     def update_shape_functions(self) -> None:

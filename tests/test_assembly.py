@@ -57,8 +57,10 @@ def test_material_point_kinematics_match_numpy(random_problem, no_array_copies):
     p = random_problem
     x = np.empty((p["m"], 3))
     F_new, volume, J = np.empty_like(p["F"]), p["volume"].copy(), np.empty(p["m"])
+    low, high = np.empty(p["m"]), np.empty(p["m"])
     with no_array_copies():
-        assembly.material_point_kinematics(p["shape"], p["x_nodes"], x, p["F"], F_new, volume, J)
+        assembly.material_point_kinematics(p["shape"], p["x_nodes"], x, p["F"], F_new, volume, J,
+                                           low, high)
     x_ref, F_ref, V_ref, J_ref = ref.material_point_kinematics(
         p["nb"].indptr, p["nb"].indices, p["shape"].values, p["shape"].gradients, p["x_nodes"],
         p["F"], p["volume"])
@@ -66,6 +68,9 @@ def test_material_point_kinematics_match_numpy(random_problem, no_array_copies):
     np.testing.assert_allclose(F_new, F_ref, rtol=1e-12, atol=1e-12 * np.abs(F_ref).max())
     np.testing.assert_allclose(J, J_ref, rtol=1e-10)
     np.testing.assert_allclose(volume, V_ref, rtol=1e-10)
+    singular = np.linalg.svd(F_ref, compute_uv=False)  # principal stretches of F
+    np.testing.assert_allclose(low, singular[:, -1], rtol=1e-10, atol=1e-12 * singular.max())
+    np.testing.assert_allclose(high, singular[:, 0], rtol=1e-10)
 
 
 def test_interpolation_matches_numpy(random_problem, no_array_copies):
