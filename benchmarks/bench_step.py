@@ -2,7 +2,7 @@
 
 Prints material-point steps per second with 1 and 2 threads and the share of each phase
 (neighbour search, shape functions, forces, kinematics, constitutive). Run:
-    python benchmarks/bench_step.py [--cells 16] [--steps 20]
+    python benchmarks/bench_step.py [--cells 26] [--steps 20] [--skin 0.3 0.15 0.1]
 """
 
 import argparse
@@ -37,17 +37,21 @@ def measure(cells, steps, gamma, skin, threads):
     wall = time.perf_counter() - start
     m = len(sim.material_points)
     nnz = len(sim.shape.indices)
+    start = time.perf_counter()  # what one rebuild of the Verlet lists costs, for the record
+    sim.neighbourhoods._build(sim.nodes.x, sim.material_points.x, sim.support_radius())
+    rebuild = time.perf_counter() - start
     return dict(threads=threads, points=m, nodes=len(sim.nodes), neighbours=nnz / m, wall=wall,
                 rate=m * steps / wall, phases={k: v / wall for k, v in sim.timings.items()},
-                rebuilds=sim.neighbourhoods.builds - builds)
+                rebuilds=sim.neighbourhoods.builds - builds - 1, rebuild=rebuild)
 
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cells", type=int, default=16, help="cells per edge (6 tets per cell)")
+    parser.add_argument("--cells", type=int, default=26,
+                        help="cells per edge (6 tets per cell; 26 gives 105,456 material points)")
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--gamma", type=float, default=1.8)
-    parser.add_argument("--skin", type=float, nargs="+", default=[0.3],
+    parser.add_argument("--skin", type=float, nargs="+", default=[0.15],
                         help="Verlet skins to compare in one run (fraction of the support radius)")
     args = parser.parse_args()
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
@@ -57,7 +61,8 @@ def main():
         phases = ", ".join(f"{k} {100 * v:.0f}%" for k, v in sorted(r["phases"].items(), key=lambda kv: -kv[1]))
         print(f"skin {skin}, threads {threads}: {r['points']} material points, {r['nodes']} nodes, "
               f"{r['neighbours']:.1f} nodes per point, {r['rebuilds']} rebuilds in {args.steps} steps: "
-              f"{r['rate']:.3g} material-point steps/s ({phases})")
+              f"{r['rate']:.3g} material-point steps/s ({phases}); one rebuild of the lists "
+              f"{r['rebuild']:.2f} s = {r['rebuild'] * r['rate'] / r['points']:.1f} steps")
 
 
 if __name__ == "__main__":
