@@ -60,9 +60,7 @@ subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gradien
         df(i, :) = df(i, :) + x_nodes(i, a) * gradients(:, k)
       end do
     end do
-    det = df(1, 1) * (df(2, 2) * df(3, 3) - df(2, 3) * df(3, 2)) &
-        - df(1, 2) * (df(2, 1) * df(3, 3) - df(2, 3) * df(3, 1)) &
-        + df(1, 3) * (df(2, 1) * df(3, 2) - df(2, 2) * df(3, 1))
+    call tensor_det3(df, det)
     x_points(:, p) = xp
     ! Stored blocks are transposes (fortran/README.md): (dF F)^T = F^T dF^T.
     ft = matmul(f_old(:, :, p), transpose(df))
@@ -116,21 +114,13 @@ subroutine stress_work_increment(m, f_old, f_new, sigma_old, sigma_new, dw)
   end do
   !$omp end parallel do
 contains
-  ! Given the transposed deformation gradient ft = F^T and sigma (symmetric), P^T = J F^-1 sigma.
-  pure subroutine first_piola_transposed(ft, sigma, pt)
+  ! Given the transposed deformation gradient ft = F^T and sigma (symmetric), P^T = J F^-1 sigma,
+  ! with J F^-1 = adj(F) = transpose(adj(F^T)) (finite even where F is singular).
+  subroutine first_piola_transposed(ft, sigma, pt)
     real(8), intent(in) :: ft(3, 3), sigma(3, 3)
     real(8), intent(out) :: pt(3, 3)
     real(8) :: adj(3, 3)
-    ! adjugate of F^T: adj(F^T) = J (F^T)^-1 = J F^-T, so J F^-1 = transpose(adj)
-    adj(1, 1) = ft(2, 2) * ft(3, 3) - ft(2, 3) * ft(3, 2)
-    adj(1, 2) = ft(1, 3) * ft(3, 2) - ft(1, 2) * ft(3, 3)
-    adj(1, 3) = ft(1, 2) * ft(2, 3) - ft(1, 3) * ft(2, 2)
-    adj(2, 1) = ft(2, 3) * ft(3, 1) - ft(2, 1) * ft(3, 3)
-    adj(2, 2) = ft(1, 1) * ft(3, 3) - ft(1, 3) * ft(3, 1)
-    adj(2, 3) = ft(1, 3) * ft(2, 1) - ft(1, 1) * ft(2, 3)
-    adj(3, 1) = ft(2, 1) * ft(3, 2) - ft(2, 2) * ft(3, 1)
-    adj(3, 2) = ft(1, 2) * ft(3, 1) - ft(1, 1) * ft(3, 2)
-    adj(3, 3) = ft(1, 1) * ft(2, 2) - ft(1, 2) * ft(2, 1)
+    call tensor_adjugate3(ft, adj)
     pt = matmul(transpose(adj), sigma)
   end subroutine first_piola_transposed
 end subroutine stress_work_increment

@@ -11,9 +11,7 @@ subroutine neo_hookean(m, mu, lambda, f, stress, energy_density)
   !$omp parallel do private(p, i, fp, b, det, logj) schedule(static)
   do p = 1, m
     fp = transpose(f(:, :, p))
-    det = fp(1, 1) * (fp(2, 2) * fp(3, 3) - fp(2, 3) * fp(3, 2)) &
-        - fp(1, 2) * (fp(2, 1) * fp(3, 3) - fp(2, 3) * fp(3, 1)) &
-        + fp(1, 3) * (fp(2, 1) * fp(3, 2) - fp(2, 2) * fp(3, 1))
+    call tensor_det3(fp, det)
     if (det <= 0d0) then
       stress(:, :, p) = ieee_nan()
       energy_density(p) = ieee_nan()

@@ -1,4 +1,4 @@
-! Small 3x3 tensor helpers shared by the constitutive kernels (plain subroutines, no state).
+! Small 3x3 tensor helpers shared by the kernels (plain subroutines, no state).
 
 ! Determinant of a 3x3 matrix (cofactor expansion along the first row).
 subroutine tensor_det3(a, d)
@@ -10,20 +10,28 @@ subroutine tensor_det3(a, d)
     + a(1, 3) * (a(2, 1) * a(3, 2) - a(2, 2) * a(3, 1))
 end subroutine tensor_det3
 
+! Adjugate (transposed cofactor matrix) of a 3x3 matrix: adj(a) a = det(a) I.
+subroutine tensor_adjugate3(a, adj)
+  implicit none
+  real(8), intent(in) :: a(3, 3)
+  real(8), intent(out) :: adj(3, 3)
+  adj(1, 1) = a(2, 2) * a(3, 3) - a(2, 3) * a(3, 2)
+  adj(1, 2) = a(1, 3) * a(3, 2) - a(1, 2) * a(3, 3)
+  adj(1, 3) = a(1, 2) * a(2, 3) - a(1, 3) * a(2, 2)
+  adj(2, 1) = a(2, 3) * a(3, 1) - a(2, 1) * a(3, 3)
+  adj(2, 2) = a(1, 1) * a(3, 3) - a(1, 3) * a(3, 1)
+  adj(2, 3) = a(1, 3) * a(2, 1) - a(1, 1) * a(2, 3)
+  adj(3, 1) = a(2, 1) * a(3, 2) - a(2, 2) * a(3, 1)
+  adj(3, 2) = a(1, 2) * a(3, 1) - a(1, 1) * a(3, 2)
+  adj(3, 3) = a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1)
+end subroutine tensor_adjugate3
+
 ! Inverse of a 3x3 matrix by its adjugate; d is the determinant (the caller checks d /= 0).
 subroutine tensor_inv3(a, ainv, d)
   implicit none
   real(8), intent(in) :: a(3, 3)
   real(8), intent(out) :: ainv(3, 3), d
-  ainv(1, 1) = a(2, 2) * a(3, 3) - a(2, 3) * a(3, 2)
-  ainv(1, 2) = a(1, 3) * a(3, 2) - a(1, 2) * a(3, 3)
-  ainv(1, 3) = a(1, 2) * a(2, 3) - a(1, 3) * a(2, 2)
-  ainv(2, 1) = a(2, 3) * a(3, 1) - a(2, 1) * a(3, 3)
-  ainv(2, 2) = a(1, 1) * a(3, 3) - a(1, 3) * a(3, 1)
-  ainv(2, 3) = a(1, 3) * a(2, 1) - a(1, 1) * a(2, 3)
-  ainv(3, 1) = a(2, 1) * a(3, 2) - a(2, 2) * a(3, 1)
-  ainv(3, 2) = a(1, 2) * a(3, 1) - a(1, 1) * a(3, 2)
-  ainv(3, 3) = a(1, 1) * a(2, 2) - a(1, 2) * a(2, 1)
+  call tensor_adjugate3(a, ainv)
   d = a(1, 1) * ainv(1, 1) + a(1, 2) * ainv(2, 1) + a(1, 3) * ainv(3, 1)
   ainv = ainv / d
 end subroutine tensor_inv3
