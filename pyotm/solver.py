@@ -336,7 +336,8 @@ class Simulation:
                 "force_external": self._force_external, "displacement_previous": self._displacement_previous,
                 "eroded_energy": self.eroded_energy, "discarded": self.discarded,
                 "internal_work": self.internal_work,
-                "discarded_kinetic_energy": self.discarded_kinetic_energy}
+                "discarded_kinetic_energy": self.discarded_kinetic_energy,
+                "stretch_min": self._stretch_min, "stretch_max": self._stretch_max}
 
     def restore(self, nodes: Nodes, material_points: MaterialPoints, time: float, step: int,
                 state: dict) -> None:
@@ -355,6 +356,8 @@ class Simulation:
         self.discarded = np.ascontiguousarray(state["discarded"])
         self.internal_work = float(state["internal_work"])
         self.discarded_kinetic_energy = float(state["discarded_kinetic_energy"])
+        self._stretch_min = np.ascontiguousarray(state["stretch_min"])
+        self._stretch_max = np.ascontiguousarray(state["stretch_max"])
         self.update_neighbourhoods()
         self.update_shape_functions()
 
