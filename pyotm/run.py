@@ -154,7 +154,7 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
             elif wall_clock.perf_counter() - last_checkpoint > config["run"]["checkpoint_interval_s"]:
                 _checkpoint(sim, out)
                 last_checkpoint = wall_clock.perf_counter()
-            bar.update(sim.time - t_before)
+            bar.update(min(sim.time, t_end) - min(t_before, t_end))  # the last step overshoots
             bar.set_postfix_str(f"step {sim.step_count}, eroded {np.mean(sim.material_points.failed):.1%}")
     except SimulationError as exc:
         status, error = "failed", str(exc)
