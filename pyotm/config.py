@@ -108,10 +108,6 @@ def validate(config: dict) -> dict:
     return config
 
 
-def to_json(config: dict) -> str:
-    return json.dumps(config, indent=2, sort_keys=True)
-
-
 def to_toml(config: dict) -> str:
     """The configuration as TOML (unset keys are left out), readable by :func:`load_toml`."""
     lines = []

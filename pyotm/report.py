@@ -2,6 +2,7 @@
 
 Reads ``velocity.csv``, ``energies.csv``, ``fragments.csv`` and ``summary.json`` where present and
 writes ``velocity.png`` (witness velocity, eq. 14, against the measured terminal velocity),
+``fragments_3d.png`` (the intact points of the last checkpoint coloured by fragment),
 ``fragments.png`` (disk-radius histogram against the experimental mean +- std), ``energies.png``
 (energy budget over time) and ``report.txt``.
 """
@@ -76,6 +77,8 @@ def make_report(run_dir) -> Path:
                          f"{radius.mean() * 1e3:.2f} +- {radius.std() * 1e3:.2f} mm (experiment "
                          f"{reference.get('fragment_radius_mean_m', float('nan')) * 1e3:.2f} +- "
                          f"{reference.get('fragment_radius_std_m', float('nan')) * 1e3:.2f} mm)")
+    if (run_dir / "checkpoint.npz").is_file():
+        lines.append(_render_fragments(run_dir))
     for key in ("eroded_mass_fraction", "discarded_mass_fraction", "n_material_points", "n_steps",
                 "wall_time_s", "mp_steps_per_s"):
         if summary.get(key) is not None:
@@ -83,6 +86,26 @@ def make_report(run_dir) -> Path:
     path = run_dir / "report.txt"
     path.write_text("\n".join(lines) + "\n")
     return path
+
+
+def _render_fragments(run_dir: Path) -> str:
+    """``fragments_3d.png``: the intact material points of the last checkpoint as spheres of
+    their own volume, coloured by fragment (vtk, off-screen)."""
+    from .fragments import find_fragments
+    from .output.checkpoint import load_checkpoint
+    from .output.render import offscreen_rendering_available, render_points_png
+
+    if not offscreen_rendering_available():
+        return "fragments_3d.png not rendered: no off-screen OpenGL (install libegl1 libegl-mesa0)"
+    _, mp, t, _, _ = load_checkpoint(run_dir / "checkpoint.npz")
+    intact = ~mp.failed
+    if not intact.any():
+        return "fragments_3d.png not rendered: every material point has failed"
+    labels = find_fragments(mp.x, mp.volume, mp.failed).labels
+    radius = np.cbrt(3.0 * mp.volume[intact] / (4.0 * np.pi))
+    render_points_png(run_dir / "fragments_3d.png", mp.x[intact], labels[intact], radius=radius,
+                      view_direction=(0.3, -0.5, 1.0))
+    return f"fragments_3d.png: intact material points at t = {t * 1e6:.2f} us, coloured by fragment"
 
 
 def _plot_velocity(path, velocity, reference):

@@ -80,7 +80,7 @@ class Simulation:
         self.energies: dict[str, float] = {}
         self.eroded_energy = 0.0  # sum of V0 W of the points when they failed [J]
         self.internal_work = 0.0  # work done on all material points, sum V0 int P : dF [J]
-        self.discarded_kinetic_energy = 0.0  # 1/2 m_p |v_p|^2 of points when discarded [J]
+        self.discarded_kinetic_energy = 0.0  # nodal kinetic energy the discarded points took [J]
         self.discarded = np.zeros(len(mp), dtype=bool)  # failed and connected to no node
         self.timings: dict[str, float] = defaultdict(float)
         self._dt_previous = 0.0

@@ -34,8 +34,8 @@ def test_tiny_run_writes_every_output(tiny_run):
     assert summary["status"] == "finished" and summary["t_end_s"] >= 40e-6
     assert summary["n_material_points"] < 5000
     for name in ("velocity.csv", "energies.csv", "fragments.csv", "run.log", "config.toml",
-                 "checkpoint.npz", "velocity.png", "fragments.png", "energies.png", "report.txt",
-                 "cap.pvd"):
+                 "checkpoint.npz", "velocity.png", "fragments.png", "energies.png",
+                 "fragments_3d.png", "report.txt", "cap.pvd"):
         assert (tiny_run / name).is_file(), name
     assert set(summary["parameters"]["config"]) >= {"material", "drive", "erosion", "resolution"}
 

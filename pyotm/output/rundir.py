@@ -17,6 +17,7 @@ from pyotm.errors import UserError
 #: Glob patterns (top level of a run directory) of the files pyotm writes.  ``.*.tmp`` are the
 #: temporary files of ``atomic_write`` left behind by a killed run.
 PYOTM_OUTPUTS = ("*.vtu", "*.vtp", "*.pvd", "*.csv", "summary.json", "checkpoint*.npz", "run.log",
+                 "config.toml", "report.txt",
                  "*.png", ".*.tmp")
 #: Sub-directory of the VTK frames, and the patterns of the frame files pyotm writes in it.
 FRAMES_DIR = "frames"
