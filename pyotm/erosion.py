@@ -80,6 +80,7 @@ def pairs_to_csr(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
     rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
     cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
     graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(m, m)).tocsr()
+    graph.sort_indices()  # rows in increasing order, whatever points the list was built over
     return (np.ascontiguousarray(graph.indptr, dtype=np.intc),
             np.ascontiguousarray(graph.indices, dtype=np.intc))
 
@@ -104,20 +105,28 @@ class EpsilonNeighbours:
         self._x_built: np.ndarray | None = None
         self.indptr = self.indices = None
 
-    def update(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """CSR candidate list (indptr (M+1,), indices (nnz,), np.intc) valid at positions ``x``."""
+    def update(self, x: np.ndarray, intact=None) -> tuple[np.ndarray, np.ndarray]:
+        """CSR candidate list (indptr (M+1,), indices (nnz,), np.intc) valid at positions ``x``.
+
+        ``intact`` (M,) bool, optional: only these points need neighbours (eq. 3 ignores failed
+        points, and failure is final). The list is then built over them, and only their motion
+        counts for a rebuild, so that eroded debris flying off does not force one every step.
+        """
         x = _positions("x", x)
-        if self._needs_build(x):
-            pairs = cKDTree(x).query_pairs(self.epsilon + self.skin, output_type="ndarray")
-            self.indptr, self.indices = pairs_to_csr(pairs, len(x))
+        if self._needs_build(x, intact):
+            keep = np.arange(len(x)) if intact is None else np.flatnonzero(intact)
+            pairs = cKDTree(x[keep]).query_pairs(self.epsilon + self.skin, output_type="ndarray")
+            self.indptr, self.indices = pairs_to_csr(keep[pairs], len(x))
             self._x_built = x.copy()
             self.builds += 1
         return self.indptr, self.indices
 
-    def _needs_build(self, x: np.ndarray) -> bool:
+    def _needs_build(self, x: np.ndarray, intact) -> bool:
         if self._x_built is None or self._x_built.shape != x.shape:
             return True
         moved2 = np.einsum("ij,ij->i", x - self._x_built, x - self._x_built)
+        if intact is not None:
+            moved2 = moved2[intact]
         return bool(moved2.max(initial=0.0) > (0.5 * self.skin) ** 2)
 
 
@@ -186,7 +195,7 @@ class Eigenerosion:
     def energy_release_rate(self, x, mass, energy_density, failed,
                             threads: int | None = None) -> np.ndarray:
         """G (M,) [J/m^2] of eq. (3) at positions ``x``, via the reusable neighbour list."""
-        indptr, indices = self.neighbours.update(x)
+        indptr, indices = self.neighbours.update(x, ~np.asarray(failed))
         return energy_release_rate(x, mass, energy_density, failed, indptr, indices, self.C,
                                    self.epsilon, threads)
 

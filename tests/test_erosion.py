@@ -197,6 +197,25 @@ def test_verlet_list_never_misses_a_neighbour_and_is_reused():
     assert 10 < reused < 40 and nb.builds > 2
 
 
+def test_flying_debris_does_not_force_rebuilds_and_no_intact_pair_is_missed():
+    """With ``intact`` given, failed points (which eq. 3 ignores, for good) may fly anywhere."""
+    rng = np.random.default_rng(12)
+    x = rng.uniform(0.0, 1e-2, (500, 3))
+    intact = np.ones(len(x), dtype=bool)
+    nb = EpsilonNeighbours(1.2e-3, 0.4e-3)
+    for step in range(30):
+        indptr, indices = nb.update(x, intact)
+        rows = np.repeat(np.arange(len(x)), np.diff(indptr))
+        candidates = set(zip(rows.tolist(), indices.tolist()))
+        for i, j in cKDTree(x).query_pairs(1.2e-3):
+            if intact[i] and intact[j]:
+                assert (i, j) in candidates and (j, i) in candidates, step
+        intact[rng.choice(len(x), 10, replace=False)] = False  # erosion is final
+        x = x + rng.normal(0.0, 0.01e-3, x.shape)
+        x[~intact] += rng.normal(0.0, 5e-3, (np.count_nonzero(~intact), 3))  # debris flies
+    assert nb.builds < 10
+
+
 def test_verlet_list_rebuilds_past_half_the_skin():
     x = np.zeros((2, 3))
     x[1, 0] = 1.0
