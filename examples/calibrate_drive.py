@@ -19,13 +19,15 @@ from scipy.optimize import root_scalar
 from pyotm import config as configuration
 from pyotm.cases import cap_problem
 from pyotm.drive import CALIBRATED_C
+from pyotm.output.series import read_csv_series
 from pyotm.run import run_case
 
 TARGET = 1800.0  # m/s
 
 
 def terminal_velocity(run_dir: Path) -> float:
-    t, v = np.loadtxt(run_dir / "velocity.csv", delimiter=",", skiprows=1, unpack=True)
+    series = read_csv_series(run_dir / "velocity.csv")
+    t, v = series["t_s"], series["v_mid_m_per_s"]
     return float(v[t >= 0.9 * t[-1]].mean())
 
 

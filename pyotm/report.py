@@ -19,17 +19,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .errors import UserError  # noqa: E402
+from .output.series import read_csv_series  # noqa: E402
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray] | None:
+    """The columns of a CSV series, or None where it is missing or has no rows yet."""
     if not path.is_file():
         return None
-    with path.open() as handle:
-        header = handle.readline().strip().split(",")
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    if data.size == 0:
-        return None
-    return {name: data[:, i] for i, name in enumerate(header)}
+    data = read_csv_series(path)
+    return data if len(next(iter(data.values()))) else None
 
 
 def energy_balance_error(energies: dict[str, np.ndarray]) -> np.ndarray:

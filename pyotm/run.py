@@ -23,7 +23,7 @@ from .errors import SimulationError, UserError
 from .fragments import find_fragments
 from .output.checkpoint import load_checkpoint, save_checkpoint
 from .output.rundir import atomic_write, prepare_run_dir, setup_run_log
-from .output.series import CsvSeries
+from .output.series import CsvSeries, read_csv_series
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
 from .solver import Simulation
@@ -206,7 +206,7 @@ def _summarise(sim, case, config, out, status, error, wall, steps, fragments) ->
     total_mass = float(mp.mass.sum())
     failed_mass = float(mp.mass[mp.failed].sum())
     discarded_mass = float(mp.mass[sim.discarded].sum())
-    rows = _read_velocity(out / "velocity.csv")
+    rows = read_csv_series(out / "velocity.csv")["v_mid_m_per_s"]
     finite = rows[np.isfinite(rows)]
     summary = {
         "status": status, "error": error,
@@ -234,11 +234,6 @@ def _summarise(sim, case, config, out, status, error, wall, steps, fragments) ->
                                                 ("v_mid_final_m_per_s", "fragment_radius_mean_mm",
                                                  "n_fragments", "eroded_mass_fraction")}))
     return summary
-
-
-def _read_velocity(path: Path) -> np.ndarray:
-    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
-    return data[:, 1] if data.size else np.empty(0)
 
 
 def _json_default(value):

@@ -11,7 +11,8 @@ from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 from pyotm import cli
 from pyotm.output.checkpoint import load_checkpoint
 from pyotm.output.vtk import read_pvd
-from pyotm.report import energy_balance_error, _read_csv
+from pyotm.output.series import read_csv_series
+from pyotm.report import energy_balance_error
 from pyotm.solver import Simulation
 
 TINY = ["run", "cap", "--resolution", "tiny", "--quiet", "--threads", "2"]
@@ -61,7 +62,7 @@ def test_frames_read_back_with_vtk(tiny_run):
 
 
 def test_energy_budget_closes_and_mass_is_booked_exactly(tiny_run):
-    energies = _read_csv(tiny_run / "energies.csv")
+    energies = read_csv_series(tiny_run / "energies.csv")
     assert energies["drive_work_J"][-1] > 0
     assert np.max(np.abs(energy_balance_error(energies))) < 0.02
     nodes, mp, _, _, extra = load_checkpoint(tiny_run / "checkpoint.npz")
