@@ -1,7 +1,8 @@
 """Plots and a short text report of a run directory, finished or partial (``pyotm report DIR``).
 
-Reads ``velocity.csv``, ``energies.csv``, ``fragments.csv`` and ``summary.json`` where present and
-writes ``velocity.png`` (witness velocity, eq. 14, against the measured terminal velocity),
+Reads ``velocity.csv``, ``energies.csv``, ``erosion.csv``, ``fragments.csv`` and ``summary.json``
+where present and writes ``velocity.png`` (witness velocity, eq. 14, against the measured terminal
+velocity), ``erosion.png`` (eroded and discarded mass fractions over time),
 ``fragments_3d.png`` (the intact points of the last checkpoint coloured by fragment),
 ``fragments.png`` (disk-radius histogram against the experimental mean +- std), ``energies.png``
 (energy budget over time) and ``report.txt``.
@@ -49,6 +50,7 @@ def make_report(run_dir) -> Path:
     velocity = _read_csv(run_dir / "velocity.csv")
     energies = _read_csv(run_dir / "energies.csv")
     fragments = _read_csv(run_dir / "fragments.csv")
+    erosion = _read_csv(run_dir / "erosion.csv")
     if velocity is None and energies is None:
         raise UserError(f"{run_dir} holds no velocity.csv or energies.csv: not a pyotm run directory")
     lines = [f"pyotm run {run_dir}", f"status: {summary.get('status', 'partial (no summary.json)')}"]
@@ -68,6 +70,9 @@ def make_report(run_dir) -> Path:
         error = energy_balance_error(energies)
         lines.append(f"drive work {energies['drive_work_J'][-1]:.4g} J; energy balance error "
                      f"{error[-1]:+.2%} at the end, max |error| {np.max(np.abs(error)):.2%}")
+    if erosion is not None:
+        _plot_erosion(run_dir / "erosion.png", erosion, reference)
+        lines.append(_erosion_history(erosion))
     if fragments is not None:
         radius = fragments["disk_radius_m"][fragments["n_points"] > 1]
         _plot_fragments(run_dir / "fragments.png", radius, reference)
@@ -134,6 +139,29 @@ def _plot_energies(path, energies):
                        ("discarded_kinetic_J", "kinetic of discarded points")):
         ax.plot(t, energies[key] / 1e3, label=label)
     ax.set(xlabel="time [µs]", ylabel="energy [kJ]")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _erosion_history(erosion, parts: int = 4) -> str:
+    """The eroded mass fraction at ``parts`` equal fractions of the recorded time."""
+    t, eroded = erosion["t_s"], erosion["eroded_mass_fraction"]
+    at = [int(np.searchsorted(t, t[-1] * k / parts * (1 - 1e-9))) for k in range(1, parts + 1)]
+    return "eroded mass fraction: " + ", ".join(f"{eroded[i]:.1%} at {t[i] * 1e6:.1f} us"
+                                                for i in at)
+
+
+def _plot_erosion(path, erosion, reference):
+    fig, ax = plt.subplots(figsize=(6, 4))
+    t = erosion["t_s"] * 1e6
+    ax.plot(t, erosion["eroded_mass_fraction"] * 100, label="eroded (failed, eq. 5)")
+    ax.plot(t, erosion["discarded_mass_fraction"] * 100, label="discarded (connected to no node)")
+    if "paper_eroded_mass_fraction" in reference:
+        ax.axhline(reference["paper_eroded_mass_fraction"] * 100, color="k", ls="--",
+                   label="paper's eroded mass")
+    ax.set(xlabel="time [µs]", ylabel="mass fraction [%]", ylim=(0, 100))
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)

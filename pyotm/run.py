@@ -4,7 +4,7 @@ A :class:`Case` is what a case module (e.g. ``pyotm.cases.cap_problem``) builds 
 configuration: the :class:`~pyotm.solver.Problem`, the witness node set of eq. (14), the drive
 audit and the experimental reference values. :func:`run_case` advances it and writes, in the run
 directory: ``config.toml`` (the full effective configuration), ``run.log``, ``velocity.csv``,
-``energies.csv``, frames (``frames/*.vtu`` + ``<case>.pvd``), ``checkpoint.npz``,
+``energies.csv``, ``erosion.csv``, frames (``frames/*.vtu`` + ``<case>.pvd``), ``checkpoint.npz``,
 ``fragments.csv``, ``summary.json`` and the plots of :mod:`pyotm.report`.
 """
 
@@ -35,6 +35,7 @@ CONFIG = "config.toml"
 VELOCITY_COLUMNS = ["t_s", "v_mid_m_per_s"]
 ENERGY_COLUMNS = ["t_s", "kinetic_J", "internal_work_J", "discarded_kinetic_J", "drive_work_J",
                   "stored_W_J", "plastic_work_J", "eroded_W_J"]
+EROSION_COLUMNS = ["t_s", "eroded_mass_fraction", "discarded_mass_fraction"]
 
 
 @dataclass
@@ -83,6 +84,15 @@ def energy_row(sim: Simulation) -> dict:
             "eroded_W_J": sim.eroded_energy}
 
 
+def erosion_row(sim: Simulation) -> dict:
+    """Mass fractions of the failed (eroded, eq. 5) and of the discarded points at the end of the
+    last step [-]."""
+    mp = sim.material_points
+    total = float(np.sum(mp.mass))
+    return {"t_s": sim.time, "eroded_mass_fraction": float(np.sum(mp.mass[mp.failed])) / total,
+            "discarded_mass_fraction": float(np.sum(mp.mass[sim.discarded])) / total}
+
+
 def run_case(config: dict, build_case, out_dir, *, overwrite: bool = False, resume: bool = False,
              progress: bool = True) -> dict:
     """Run the case that ``build_case(config)`` builds; returns the summary (also in summary.json).
@@ -121,6 +131,7 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
     # the balance a step records is at its start: the checkpoint's own time belongs to the next
     energies = CsvSeries(out / "energies.csv", ENERGY_COLUMNS,
                          resume_from=None if start_time is None else np.nextafter(start_time, -1.0))
+    erosion = CsvSeries(out / "erosion.csv", EROSION_COLUMNS, resume_from=start_time)
     frames = FrameWriter(out, case.name, resume_from=start_time)
     next_frame = int(np.searchsorted(frame_times, sim.time, side="right")) if resumed else 0
     started = wall_clock.perf_counter()
@@ -131,6 +142,7 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
     witness_lost = False
     try:
         if not resumed:
+            erosion.append(erosion_row(sim))
             _write_frame(sim, case, frames)
             next_frame = 1
             _checkpoint(sim, out)
@@ -145,6 +157,7 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
                             sim.time)
             velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": v_mid})
             energies.append(energy_row(sim))
+            erosion.append(erosion_row(sim))
             if next_frame < len(frame_times) and sim.time >= frame_times[next_frame] * (1 - 1e-12):
                 if sim.time < t_end * (1 - 1e-12):  # the last frame, with fragments, comes below
                     _write_frame(sim, case, frames)
@@ -163,6 +176,7 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
         bar.close()
         velocity.close()
         energies.close()
+        erosion.close()
     wall = wall_clock.perf_counter() - started
     if status == "failed":  # the state in memory is the broken one: use the last good one
         _, mp, _, _, _ = load_checkpoint(out / CHECKPOINT)

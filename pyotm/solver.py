@@ -148,14 +148,14 @@ class Simulation:
         tests/test_solver_elastic.py::test_wave_speed). ``v_k`` is thus the velocity of the
         interval ``(t_k-1, t_k)``; the velocity at ``t_k`` is ``v_k + dt_k-1 / 2 a_k``, and it
         gives the kinetic energy of the balance recorded in ``energies`` for time ``t_k``.
-        A node on which no point lumps any mass (every point around it discarded) has no
-        momentum and stays where it is, so that it cannot trigger neighbour rebuilds by drifting.
+        A node on which no point lumps any mass (every point around it discarded) feels no
+        force and keeps its velocity, so that a point that lumps mass on it again later moves on
+        with its surroundings instead of being stopped by a node left at rest.
         """
         with self._timed("kinematics"):
             nodes = self.nodes
             self._record_energies()
             v = nodes.v + 0.5 * (dt + self._dt_previous) * self.acceleration
-            v[nodes.mass == 0] = 0.0  # no point lumps mass on it (all discarded): no momentum
             v[nodes.fixed] = nodes.prescribed_velocity[nodes.fixed]
             displacement = dt * v
             nodes.x += displacement
@@ -232,13 +232,20 @@ class Simulation:
     def update_neighbourhoods(self) -> None:
         """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed).
 
-        The nodal spacing of a point follows its largest principal stretch,
+        The nodal spacing of an intact point follows its largest principal stretch,
         ``h_p = h_p,0 lambda_max(F_p)``, so that a stretched body keeps enough nodes in each
         max-ent support; the CFL length follows the smallest, ``l_p = l_p,0 lambda_min(F_p)``.
+        A failed point keeps the spacing it had when it failed: it carries no stress, and a
+        support that grew with its unbounded stretch would bridge the fragments it lies between
+        (in the cap at ``fine``, by 12.8 us, failed points had spacings up to 24.5 mm, 23 x the
+        median intact one, and the neighbour phase took 38 % of a step). Its nodes move out of
+        its support instead, until it has no max-ent approximation and is discarded
+        (``update_shape_functions``).
         """
         with self._timed("neighbours"):
             mp = self.material_points
-            np.multiply(self._spacing0, self._stretch_max, out=mp.spacing)
+            intact = ~mp.failed
+            mp.spacing[intact] = self._spacing0[intact] * self._stretch_max[intact]
             self._critical_length = mp.length0 * self._stretch_min
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius(),
                                        skip=self.discarded)

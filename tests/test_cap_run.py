@@ -40,9 +40,9 @@ def test_tiny_run_writes_every_output(tiny_run):
     assert by_size["2"]["disk_radius_mean_mm"] == summary["fragment_radius_mean_mm"]
     assert by_size["2"]["fragments"] >= by_size["10"]["fragments"] >= by_size["100"]["fragments"]
     assert "fragments of >= 10 points" in (tiny_run / "report.txt").read_text()
-    for name in ("velocity.csv", "energies.csv", "fragments.csv", "run.log", "config.toml",
-                 "checkpoint.npz", "velocity.png", "fragments.png", "energies.png",
-                 "fragments_3d.png", "report.txt", "cap.pvd"):
+    for name in ("velocity.csv", "energies.csv", "erosion.csv", "fragments.csv", "run.log",
+                 "config.toml", "checkpoint.npz", "velocity.png", "fragments.png", "energies.png",
+                 "erosion.png", "fragments_3d.png", "report.txt", "cap.pvd"):
         assert (tiny_run / name).is_file(), name
     assert set(summary["parameters"]["config"]) >= {"material", "drive", "erosion", "resolution"}
 
@@ -78,6 +78,21 @@ def test_energy_budget_closes_and_mass_is_booked_exactly(tiny_run):
     booked = mp.mass[~mp.failed].sum() + mp.mass[mp.failed & ~discarded].sum() + mp.mass[discarded].sum()
     assert booked == pytest.approx(total, rel=1e-15)
     assert nodes.mass.sum() + mp.mass[discarded].sum() == pytest.approx(total, rel=1e-12)
+
+
+def test_erosion_history_ends_at_the_final_mass_fractions(tiny_run):
+    """erosion.csv: one row at t = 0 and one per step; failure and discarding are irreversible,
+    so both fractions never decrease, and the last row is the final state of summary.json."""
+    erosion = read_csv_series(tiny_run / "erosion.csv")
+    summary = json.loads((tiny_run / "summary.json").read_text())
+    eroded, discarded = erosion["eroded_mass_fraction"], erosion["discarded_mass_fraction"]
+    assert erosion["t_s"][0] == 0.0 and len(erosion["t_s"]) == summary["n_steps"] + 1
+    assert np.all(np.diff(eroded) >= 0) and np.all(np.diff(discarded) >= 0)
+    assert np.all(discarded <= eroded)
+    assert eroded[-1] == summary["eroded_mass_fraction"] > 0
+    assert discarded[-1] == summary["discarded_mass_fraction"]
+    assert "eroded mass fraction: " in (tiny_run / "report.txt").read_text()
+    assert (tiny_run / "erosion.png").is_file()
 
 
 def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path, monkeypatch):

@@ -225,8 +225,9 @@ def test_erosion_does_not_depend_on_the_order_of_the_material_points():
     v_scale = np.abs(reference.nodes.v).max()
     np.testing.assert_allclose(permuted.nodes.v, reference.nodes.v, rtol=0, atol=1e-10 * v_scale)
     np.testing.assert_allclose(permuted.nodes.mass, reference.nodes.mass, rtol=1e-13)
-    np.testing.assert_allclose(b.stress, a.stress[permutation], rtol=0,
-                               atol=1e-9 * np.abs(a.stress).max())
+    # The permutation reorders the sums of the max-ent Newton iterations, so N_a agree to their
+    # tolerance (|r|/h <= 1e-13) only: F to ~1e-12 after 40 steps, the stress to ~1e-12 E.
+    np.testing.assert_allclose(b.stress, a.stress[permutation], rtol=0, atol=1e-12 * STEEL.E)
 
 
 def test_supports_with_discarded_points_at_the_end_of_the_arrays():
@@ -250,3 +251,48 @@ def test_supports_with_discarded_points_at_the_end_of_the_arrays():
         expected = shape.indices[row][shape.values[row] != 0]
         assert np.array_equal(indices[indptr[p]:indptr[p + 1]], expected), p
         assert len(expected) > 0 or sim.discarded[p]
+
+
+def test_failed_points_keep_their_spacing_while_intact_points_follow_their_stretch():
+    """h_p = h_p,0 lambda_max(F_p) for intact points; a failed point keeps the h it had when it
+    failed, however far it is stretched afterwards (a bar pulled by an affine velocity field)."""
+    material = NeoHookean(E=200e9, nu=0.3, density=8000.0)
+    d = from_tetrahedra(*box_mesh((4e-2, 1e-2, 1e-2), (8, 2, 2)), density=material.density)
+    mp = d.material_points
+    failed_at_start = mp.x[:, 0] < 1e-2
+    sim = Simulation(Problem(d.nodes, mp, material), threads=1)
+    h0 = mp.spacing.copy()
+    sim.nodes.fixed[:] = True
+    rate, dt = 2e3, 1e-5  # 1/s, s: the bar stretches by 2 % per step along x
+    failed_later = (mp.x[:, 0] > 2e-2) & (mp.x[:, 0] < 3e-2)
+    mp.failed[failed_at_start] = True
+    stretch = 1.0
+    for step in range(20):
+        if step == 10:
+            mp.failed[failed_later] = True
+            h_at_failure = mp.spacing[failed_later].copy()
+        sim.nodes.prescribed_velocity[:] = 0.0
+        sim.nodes.prescribed_velocity[:, 0] = rate * sim.nodes.x[:, 0]
+        sim.step(dt)
+        stretch *= 1 + rate * dt
+    intact = ~mp.failed
+    np.testing.assert_allclose(mp.spacing[intact], h0[intact] * stretch, rtol=1e-12)
+    np.testing.assert_array_equal(mp.spacing[failed_at_start], h0[failed_at_start])
+    np.testing.assert_array_equal(mp.spacing[failed_later], h_at_failure)
+    assert stretch > 1.4 and np.all(h_at_failure > 1.15 * h0[failed_later])
+
+
+def test_nodes_without_mass_keep_their_velocity():
+    """A node on which no point lumps mass feels no force: it moves on at its last velocity
+    (split_bar: the nodes inside the discarded part of the bar)."""
+    sim = split_bar()
+    for _ in range(3):
+        sim.step()
+    massless = sim.nodes.mass == 0
+    assert np.count_nonzero(massless) > 0
+    v, x = sim.nodes.v[massless].copy(), sim.nodes.x[massless].copy()
+    assert np.all(np.abs(v[:, 0]) == 50.0)
+    dt = sim.step()
+    assert np.all(sim.nodes.mass[massless] == 0)
+    np.testing.assert_array_equal(sim.nodes.v[massless], v)
+    np.testing.assert_allclose(sim.nodes.x[massless], x + dt * v, rtol=0, atol=1e-15)
