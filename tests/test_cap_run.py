@@ -9,6 +9,8 @@ from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
 from pyotm import cli
+from pyotm.cases.cap_zones import ZONE_EDGES_M, erosion_by_zone, fragments_by_zone, reference_radius
+from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
 from pyotm.output.vtk import read_pvd
 from pyotm.output.series import read_csv_series
@@ -45,6 +47,29 @@ def test_tiny_run_writes_every_output(tiny_run):
                  "erosion.png", "fragments_3d.png", "report.txt", "cap.pvd"):
         assert (tiny_run / name).is_file(), name
     assert set(summary["parameters"]["config"]) >= {"material", "drive", "erosion", "resolution"}
+
+
+def test_zones_of_the_cap_add_up_to_the_whole(tiny_run):
+    """cap_zones: the zones' eroded fractions, weighted by their mass, give the cap's at every
+    frame (the last one is summary.json's), and the fragments of each size, counted by zone of
+    origin, are all the fragments of that size."""
+    summary = json.loads((tiny_run / "summary.json").read_text())
+    r0 = reference_radius(tiny_run)
+    assert len(r0) == summary["n_material_points"] and r0.max() <= ZONE_EDGES_M[-1]
+    _, mp, _, _, _ = load_checkpoint(tiny_run / "checkpoint.npz")
+    zone_mass = np.histogram(r0, bins=ZONE_EDGES_M, weights=mp.mass)[0]
+    rows = erosion_by_zone(tiny_run, r0)
+    assert len(rows) == 5 and rows[0]["t_s"] == 0.0
+    for row in rows:
+        assert np.dot(row["zones"], zone_mass) / zone_mass.sum() == pytest.approx(
+            row["eroded_mass_fraction"], rel=1e-12)
+    assert rows[-1]["eroded_mass_fraction"] == pytest.approx(summary["eroded_mass_fraction"],
+                                                             rel=1e-12)
+    fragments = read_csv_series(tiny_run / "fragments.csv")
+    for n, by_zone in fragments_by_zone(tiny_run, r0).items():
+        assert sum(z["fragments"] for z in by_zone) == np.count_nonzero(fragments["n_points"] >= n)
+    with pytest.raises(UserError, match="config.toml"):
+        reference_radius(tiny_run / "frames")
 
 
 def test_frames_read_back_with_vtk(tiny_run):

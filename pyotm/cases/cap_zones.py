@@ -1,0 +1,101 @@
+"""Where the cap eroded and where its fragments came from: a run directory read by zones of the
+reference in-plane radius r0 = sqrt(x0^2 + y0^2) of the material points.
+
+The discretisation is rebuilt from the run's ``config.toml`` (it is deterministic; resume relies
+on the same), which gives each material point its reference position; the frames give
+``failed`` and ``mass`` over time and the last frame the ``fragment_id`` of each intact point.
+``python examples/cap_zones.py RUN_DIR`` prints both tables.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from vtkmodules.util.numpy_support import vtk_to_numpy
+from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
+
+from .. import config as configuration
+from ..errors import UserError
+from ..fragments import REPORTED_MIN_POINTS
+from ..output.series import read_csv_series
+from ..output.vtk import read_pvd
+from .cap_problem import build
+
+#: zone edges [m]: the pulverised centre of the paper (40 % of the mass, r0 < 58 mm) and the ring
+ZONE_EDGES_M = (0.0, 0.040, 0.060, 0.070, 0.080, 0.0921)
+
+
+def reference_radius(run_dir) -> np.ndarray:
+    """(M,) reference in-plane radius r0 of each material point of the run [m]."""
+    path = Path(run_dir) / "config.toml"
+    if not path.is_file():
+        raise UserError(f"{path} does not exist: not a run directory of the cap")
+    config = configuration.validate(configuration.load_toml(path))
+    if config["case"]["name"] != "cap":
+        raise UserError(f"{path} is a run of case {config['case']['name']!r}, not 'cap'")
+    x0 = build(config).problem.material_points.x
+    return np.hypot(x0[:, 0], x0[:, 1])
+
+
+def _point_data(path) -> dict[str, np.ndarray]:
+    reader = vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    data = reader.GetOutput().GetPointData()
+    return {data.GetArrayName(i): vtk_to_numpy(data.GetArray(i))
+            for i in range(data.GetNumberOfArrays())}
+
+
+def _zones(r0: np.ndarray, edges) -> np.ndarray:
+    """Zone index of each point: edges[k] <= r0 < edges[k+1] (the last zone includes the edge)."""
+    return np.clip(np.searchsorted(edges, r0, side="right") - 1, 0, len(edges) - 2)
+
+
+def erosion_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M) -> list[dict]:
+    """For each material-point frame: ``t_s``, ``eroded_mass_fraction`` (whole cap) and
+    ``zones``, the eroded mass fraction of each zone [-]."""
+    run_dir = Path(run_dir)
+    zone = _zones(r0, np.asarray(edges))
+    rows = []
+    for time, name, file in read_pvd(run_dir / "cap.pvd"):
+        if name != "material_points":
+            continue
+        data = _point_data(run_dir / file)
+        mass, failed = data["mass"], data["failed"].astype(bool)
+        if len(mass) != len(r0):
+            raise UserError(f"{file} has {len(mass)} material points; the run's discretisation "
+                            f"has {len(r0)}")
+        total = np.bincount(zone, mass, minlength=len(edges) - 1)
+        eroded = np.bincount(zone, mass * failed, minlength=len(edges) - 1)
+        rows.append({"t_s": time, "eroded_mass_fraction": float(eroded.sum() / total.sum()),
+                     "zones": eroded / total})
+    return rows
+
+
+def fragments_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M,
+                      min_points=REPORTED_MIN_POINTS) -> dict[int, list[dict]]:
+    """For each ``min_points``: per zone of origin (the mass-weighted mean r0 of a fragment's
+    points), the count and disk-radius mean and std [m] of the fragments of that size."""
+    run_dir = Path(run_dir)
+    last = [file for _, name, file in read_pvd(run_dir / "cap.pvd") if name == "material_points"][-1]
+    data = _point_data(run_dir / last)
+    if "fragment_id" not in data:
+        raise UserError(f"{last} has no fragment_id: the run did not finish")
+    label, mass = data["fragment_id"], data["mass"]
+    table = read_csv_series(run_dir / "fragments.csv")
+    ids = table["fragment"].astype(int)
+    intact = label >= 0
+    weight = np.bincount(label[intact], mass[intact], minlength=len(ids))
+    origin = np.bincount(label[intact], mass[intact] * r0[intact], minlength=len(ids)) / weight
+    zone = _zones(origin[ids], np.asarray(edges))
+    result = {}
+    for n in min_points:
+        rows = []
+        for k in range(len(edges) - 1):
+            radius = table["disk_radius_m"][(zone == k) & (table["n_points"] >= n)]
+            rows.append({"fragments": len(radius),
+                         "disk_radius_mean_m": float(radius.mean()) if len(radius) else float("nan"),
+                         "disk_radius_std_m": float(radius.std()) if len(radius) else float("nan")})
+        result[n] = rows
+    return result
