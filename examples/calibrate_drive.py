@@ -7,8 +7,8 @@ full simulations (scipy.optimize.root_scalar).
 
 Each evaluation is one run of the cap to --t-end with the configuration of --config (default:
 pyotm's defaults) and the drive's c set; the terminal velocity is the mean witness velocity over
-the last 10% of the run. The result goes into pyotm/drive.py (CALIBRATED_C) and
-docs/drive.md, with the runs it took.
+the last 10% of the time its nodes carry mass. The result goes into pyotm/drive.py
+(CALIBRATED_C) and docs/drive.md, with the runs it took.
 """
 
 import argparse
@@ -28,9 +28,14 @@ TARGET = 1800.0  # m/s
 
 
 def terminal_velocity(run_dir: Path) -> float:
+    """Mean witness velocity over the last 10 % of the time the witness nodes carry mass (the
+    velocity is NaN once every point around them has been discarded)."""
     series = read_csv_series(run_dir / "velocity.csv")
     t, v = series["t_s"], series["v_mid_m_per_s"]
-    return float(v[t >= 0.9 * t[-1]].mean())
+    carried = np.isfinite(v)
+    if not carried.any():
+        raise SystemExit(f"{run_dir}: the witness nodes never carried mass")
+    return float(v[carried & (t >= 0.9 * t[carried][-1])].mean())
 
 
 def main():
