@@ -217,9 +217,7 @@ def _summarise(sim, case, config, out, status, error, wall, steps, fragments) ->
     mp = sim.material_points
     fragments.table(out / "fragments.csv")
     stats = fragments.statistics()
-    total_mass = float(mp.mass.sum())
-    failed_mass = float(mp.mass[mp.failed].sum())
-    discarded_mass = float(mp.mass[sim.discarded].sum())
+    fractions = erosion_row(sim)
     rows = read_csv_series(out / "velocity.csv")["v_mid_m_per_s"]
     finite = rows[np.isfinite(rows)]
     summary = {
@@ -233,8 +231,8 @@ def _summarise(sim, case, config, out, status, error, wall, steps, fragments) ->
         "fragment_radius_volume_weighted_mm": stats["disk_radius_volume_weighted_mean"] * 1e3,
         "fragment_statistics_by_min_points": {n: _fragment_statistics_mm(fragments, n)
                                               for n in REPORTED_MIN_POINTS},
-        "eroded_mass_fraction": failed_mass / total_mass,
-        "discarded_mass_fraction": discarded_mass / total_mass,
+        "eroded_mass_fraction": fractions["eroded_mass_fraction"],
+        "discarded_mass_fraction": fractions["discarded_mass_fraction"],
         "drive_work_J": sim.energies.get("external_work", 0.0),
         "explosive_energy_J": getattr(case.audit, "explosive_energy", None),
         "n_nodes": len(sim.nodes), "n_material_points": len(mp),
