@@ -225,9 +225,10 @@ def test_erosion_does_not_depend_on_the_order_of_the_material_points():
     v_scale = np.abs(reference.nodes.v).max()
     np.testing.assert_allclose(permuted.nodes.v, reference.nodes.v, rtol=0, atol=1e-10 * v_scale)
     np.testing.assert_allclose(permuted.nodes.mass, reference.nodes.mass, rtol=1e-13)
-    # The permutation reorders the sums of the max-ent Newton iterations, so N_a agree to their
-    # tolerance (|r|/h <= 1e-13) only: F to ~1e-12 after 40 steps, the stress to ~1e-12 E.
-    np.testing.assert_allclose(b.stress, a.stress[permutation], rtol=0, atol=1e-12 * STEEL.E)
+    # The permutation reorders every sum, so the deformation gradients agree to round-off (1e-13
+    # after 40 steps) and the stresses to E times that, whatever their own magnitude.
+    np.testing.assert_allclose(b.F, a.F[permutation], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(b.stress, a.stress[permutation], rtol=0, atol=1e-13 * STEEL.E)
 
 
 def test_supports_with_discarded_points_at_the_end_of_the_arrays():
