@@ -26,7 +26,8 @@ PAPER_LITERAL = {"P_max": 33.3e9, "f": 1.745, "T_max": 10.4e-6, "T_p": 2500e-6, 
 #: method on full runs of the cap's `default` preset with pyotm's defaults: exposed-surface drive,
 #: W = "elastic", C = C_3D, eps = 1.2 spacing) so that the terminal witness velocity, eq. (14), is
 #: 1.8 km/s; it gave 1810 m/s. docs/drive.md records the runs. The rigid-impulse estimate
-#: (:func:`rigid_impulse_estimate_of_c`) was 370.4.
+#: (:func:`rigid_impulse_estimate_of_c`) was 370.4. The cap case takes c per resolution preset
+#: (``pyotm.cases.cap_problem.CALIBRATED_C_BY_PRESET``): this value at `default`.
 CALIBRATED_C = 261.44
 CALIBRATED_C_STATUS = ("fitted to the witness velocity of the default cap (1810 m/s at 40 us), "
                        "5 runs, see docs/drive.md")

@@ -8,7 +8,9 @@ import pytest
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
-from pyotm import cli
+from pyotm import cli, config as configuration
+from pyotm.cases.cap_problem import build, calibrated_c
+from pyotm.drive import CALIBRATED_C
 from pyotm.cases.cap_zones import ZONE_EDGES_M, erosion_by_zone, fragments_by_zone, reference_radius
 from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
@@ -198,3 +200,25 @@ def test_report_regenerates_plots_of_a_finished_or_partial_run(tiny_run, tmp_pat
     assert cli.main(["report", str(partial)]) == 0
     assert "partial" in (partial / "report.txt").read_text()
     assert cli.main(["report", str(tmp_path / "nowhere")]) == 2
+
+
+@pytest.mark.parametrize("resolution, fitted_at, c", [
+    ("tiny", "default", CALIBRATED_C), ("default", "default", CALIBRATED_C), ("fine", "fine", 291.8),
+    ("paper", "fine", 291.8), (None, "default", CALIBRATED_C)])
+def test_each_resolution_has_the_c_of_its_calibrated_drive(resolution, fitted_at, c):
+    assert calibrated_c(resolution) == (fitted_at, c)
+
+
+def test_the_cap_takes_its_resolutions_c_unless_c_is_given():
+    """The calibrated drive of the built case has the preset's c; an explicit [drive] c wins;
+    paper-literal keeps the printed c = 120 (and its audit warns)."""
+    def drive(overrides):
+        config = configuration.merge(configuration.defaults(),
+                                     {"resolution": {"preset": "tiny"}, **overrides}, "test")
+        parameters = build(configuration.validate(config)).parameters["drive"]
+        return parameters["c"], parameters["c_fitted_at"]
+
+    assert drive({}) == (CALIBRATED_C, "default")
+    assert drive({"drive": {"c": 300.0}}) == (300.0, "given")
+    with pytest.warns(UserWarning, match="EXCEEDS THE CHARGE'S ENERGY"):
+        assert drive({"drive": {"mode": "paper-literal"}}) == (120.0, None)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..drive import audit_drive
+from ..drive import CALIBRATED_C, audit_drive
 from ..erosion import Eigenerosion
 from ..errors import UserError
 from ..material import Steel304L
@@ -29,6 +29,22 @@ REFERENCE = {
     "paper_fragment_radius_std_m": 2.01e-3,
     "paper_eroded_mass_fraction": 0.40,
 }
+
+
+#: c of the "calibrated" drive fitted at each resolution preset (docs/drive.md). The witness
+#: velocity depends on the resolution: a finer cap erodes less and stays driven longer.
+#: `default`: the secant fit of examples/calibrate_drive.py (CALIBRATED_C). `fine`: the default's
+#: c scaled by the impulse, c v / 1.8 km/s, from a `fine` run at that c (2009 m/s), checked by a
+#: `fine` run at the result (1829 m/s). `tiny` and `--spacing` runs take the `default` value;
+#: `paper` takes the `fine` one, which was not fitted there.
+CALIBRATED_C_BY_PRESET = {"tiny": ("default", CALIBRATED_C), "default": ("default", CALIBRATED_C),
+                          "fine": ("fine", 291.8), "paper": ("fine", 291.8)}
+
+
+def calibrated_c(preset: str | None) -> tuple[str, float]:
+    """(preset it was fitted at, c) of the calibrated drive for a resolution ``preset`` (None: a
+    run at a given spacing, which takes the `default` fit)."""
+    return CALIBRATED_C_BY_PRESET[preset or "default"]
 
 
 def material_point_spacing(x: np.ndarray) -> float:
@@ -55,6 +71,9 @@ def build(config: dict) -> Case:
     disc = _user("resolution", lambda: geometry.build(preset, spacing=res["spacing_m"],
                                                       layers=res["layers"], density=material.density))
     drive_parameters = {k: v for k, v in config["drive"].items() if k != "mode"}
+    c_fitted_at = "given" if "c" in drive_parameters else None  # None: the printed c
+    if config["drive"]["mode"] == "calibrated" and c_fitted_at is None:
+        c_fitted_at, drive_parameters["c"] = calibrated_c(preset)
     drive = _user("drive", lambda: geometry.pressure_drive(disc, config["drive"]["mode"],
                                                            **drive_parameters))
     spacing = material_point_spacing(disc.material_points.x)
@@ -70,7 +89,8 @@ def build(config: dict) -> Case:
         "material": {**{name: getattr(material, name) for name in MATERIAL_PARAMETERS},
                      "erosion_energy": material.erosion_energy},
         "drive": {"mode": config["drive"]["mode"],
-                  "surface": config["drive"]["surface"], **vars(drive.law)},
+                  "surface": config["drive"]["surface"], "c_fitted_at": c_fitted_at,
+                  **vars(drive.law)},
         "erosion": None if erosion is None else {"C": erosion.C, "epsilon_m": erosion.epsilon,
                                                  "G_c_N_per_m": erosion.critical_energy_release_rate},
         "material_point_spacing_m": spacing,
