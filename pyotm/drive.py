@@ -29,8 +29,6 @@ PAPER_LITERAL = {"P_max": 33.3e9, "f": 1.745, "T_max": 10.4e-6, "T_p": 2500e-6, 
 #: (:func:`rigid_impulse_estimate_of_c`) was 370.4. The cap case takes c per resolution preset
 #: (``pyotm.cases.cap_problem.CALIBRATED_C_BY_PRESET``): this value at `default`.
 CALIBRATED_C = 261.44
-CALIBRATED_C_STATUS = ("fitted to the witness velocity of the default cap (1810 m/s at 40 us), "
-                       "5 runs, see docs/drive.md")
 
 #: Chemical energy of the charge, W of eq. (9) as printed (5049 kJ) [J]; 912.5 g x 5.5 kJ/g
 #: would give 5018.75 kJ (see docs/drive.md).

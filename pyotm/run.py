@@ -157,7 +157,8 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
                             sim.time)
             velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": v_mid})
             energies.append(energy_row(sim))
-            erosion.append(erosion_row(sim))
+            fractions = erosion_row(sim)
+            erosion.append(fractions)
             if next_frame < len(frame_times) and sim.time >= frame_times[next_frame] * (1 - 1e-12):
                 if sim.time < t_end * (1 - 1e-12):  # the last frame, with fragments, comes below
                     _write_frame(sim, case, frames)
@@ -168,7 +169,7 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
                 _checkpoint(sim, out)
                 last_checkpoint = wall_clock.perf_counter()
             bar.update(min(sim.time, t_end) - min(t_before, t_end))  # the last step overshoots
-            bar.set_postfix_str(f"step {sim.step_count}, eroded {np.mean(sim.material_points.failed):.1%}")
+            bar.set_postfix_str(f"step {sim.step_count}, eroded {fractions['eroded_mass_fraction']:.1%}")
     except SimulationError as exc:
         status, error = "failed", str(exc)
         log.error("simulation stopped: %s; the last good checkpoint and frames are kept", exc)
