@@ -1,7 +1,7 @@
 """Benchmark of pyotm.maxent.shape_functions: ~1e5 points at the barycentres of a Kuhn-split
 tetrahedral mesh of a cube lattice of nodes with spacing h (6 tetrahedra per lattice cell).
 
-Times separately the kd-tree neighbour search (``ball_neighbours``) and the kernel
+Times separately the cell-list neighbour search (``ball_neighbours``) and the kernel
 (``shape_functions`` with the neighbour lists given: input checks + Fortran), on 1 and 2 threads,
 cold (lam0 = 0) and warm-started (points moved by 1e-2 h, lam0 from the previous call, as in a
 time step). Then, for several gamma, the mean neighbour count, the 1-thread kernel time and the
@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from pyotm import maxent
+from pyotm._threads import using_threads
 
 
 def kuhn_lattice(cells, h):
@@ -41,6 +42,11 @@ def best_time(fn, repeat):
     return min(times), out
 
 
+def _search(nodes, points, radius, threads):
+    with using_threads(threads):
+        return maxent.ball_neighbours(nodes, points, radius)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cells", type=int, default=26)
@@ -54,13 +60,13 @@ def main():
     moved = points + 1e-2 * h * np.array([1.0, -0.5, 0.25])
     print(f"{len(nodes)} nodes, {len(points)} points, gamma = {args.gamma}, tol0 = 1e-6, "
           f"support radius {radius / h:.3f} h\n")
-    print("| threads | kd-tree search [s] | kernel cold [s] | kernel warm [s] | "
+    print("| threads | cell-list search [s] | kernel cold [s] | kernel warm [s] | "
           "points/s cold (kernel) | points/s warm (kernel) | points/s (search + cold) | "
           "mean neighbours | mean Newton it. cold / warm |")
     print("|---|---|---|---|---|---|---|---|---|")
     for threads in (1, 2):
         t_search, nb = best_time(
-            lambda: maxent.ball_neighbours(nodes, points, radius, workers=threads), args.repeat)
+            lambda: _search(nodes, points, radius, threads), args.repeat)
         t_cold, cold = best_time(lambda: maxent.shape_functions(
             nodes, points, h, args.gamma, neighbours=nb, threads=threads), args.repeat)
         t_warm, warm = best_time(lambda: maxent.shape_functions(

@@ -1,74 +1,255 @@
-! Completeness check of the nodal Verlet lists (pyotm/neighbours.py).
+! Neighbour lists on cell lists: the nodal Verlet lists (pyotm/neighbours.py) and the
+! epsilon-lists of eigenerosion (pyotm/erosion.py, EpsilonNeighbours), built straight into CSR
+! and checked for completeness.
 !
-! missing(p) = number of nodes within radius(p) of material point p that are not in its list
-! (indptr, indices): all nodes within radius(p) minus the listed ones within radius(p), both
-! counted here with the same arithmetic, so a pair is judged alike in both counts. Points with
-! skip(p) /= 0 get 0.
+! "Targets" (nodes, or the intact material points) are binned in cubic cells of side `cell`.
+! The axes are taken in the order axes(1:3) (1-based; the first is the one of smallest extent):
+! cell (i, j, l) of x is floor((x(axes) - origin) / cell), 0 <= i < dims(1) etc. The occupied
+! cells are sorted by (l, j, i): a "pencil" (j, l), numbered j + dims(2) l, holds the cells
+! pencil_ptr(pencil + 1) + 1 : pencil_ptr(pencil + 2) (increasing i, their i in cell_i), and the
+! targets of cell c are order(start(c) + 1 : start(c + 1)) (0-based target ids and offsets) with
+! coordinates xs(:, start(c) + 1 : start(c + 1)), copied in that order so that a search streams
+! through memory. The cells of a pencil are consecutive, so the targets of a run of cells
+! i0..i1 of one pencil are one contiguous range: a ball is searched pencil by pencil, with a
+! short binary search in each (pencils run along the thinnest axis). Any cell size works (the
+! window of cells a ball overlaps is computed per point).
 !
-! All nodes are found through a cell list: cubic cells of side `cell` >= max radius, cell
-! (i, j, k) of x is floor((x - origin) / cell), 0 <= i < dims(1) etc., its key
-! i + dims(1) (j + dims(2) k). The occupied cells' keys are `keys(ncell)` (increasing), and the
-! nodes of cells(c) are order(start(c) + 1 : start(c + 1)) (0-based node ids and offsets).
+! "Within radius r" is d(1)**2 + d(2)**2 + d(3)**2 <= r * r, summed in that order, as scipy's
+! cKDTree does it, so that the lists are the same sets as the cKDTree ranges they replace.
+! A point with skip(p) /= 0 gets an empty row (count 0). With exclude_self /= 0 the targets are
+! the points themselves, and target p - 1 (0-based) is left out of row p.
 
-! c = position of `key` in the increasing array keys(1:ncell), or 0 if absent (binary search).
-subroutine find_cell(ncell, keys, key, c)
+! c = the smallest c in lo..hi with cell_i(c) >= i, or hi + 1 if there is none (binary search).
+subroutine first_cell_from(ncell, cell_i, lo, hi, i, c)
   implicit none
-  integer, intent(in) :: ncell
-  integer(8), intent(in) :: keys(ncell), key
+  integer, intent(in) :: ncell, cell_i(ncell), lo, hi, i
   integer, intent(out) :: c
-  integer :: lo, hi
+  integer :: top, mid
 
-  c = 0
-  lo = 1
-  hi = ncell
-  do while (lo <= hi)
-    c = (lo + hi) / 2
-    if (keys(c) == key) return
-    if (keys(c) < key) then
-      lo = c + 1
+  c = lo
+  top = hi + 1
+  do while (c < top)
+    mid = (c + top) / 2
+    if (cell_i(mid) < i) then
+      c = mid + 1
     else
-      hi = c - 1
+      top = mid
     end if
   end do
-  c = 0
-end subroutine find_cell
+end subroutine first_cell_from
 
-subroutine count_missing_nodes(m, n, nnz, ncell, x, xa, radius, indptr, indices, skip, &
-                               origin, cell, dims, keys, start, order, missing)
+! The targets first + 1 .. last (offsets into order and xs) of the cells i0..i1 of pencil
+! (j, l); last <= first if there are none.
+subroutine pencil_range(npencil, ncell, dims, pencil_ptr, cell_i, start, i0, i1, j, l, first, last)
   implicit none
-  integer, intent(in) :: m, n, nnz, ncell
-  real(8), intent(in) :: x(3, m), xa(3, n), radius(m), origin(3), cell
-  integer, intent(in) :: indptr(m + 1), indices(nnz), skip(m), start(ncell + 1), order(n)
-  integer(8), intent(in) :: dims(3), keys(ncell)
-  integer, intent(inout) :: missing(m)
-  integer :: p, k, c, i, j, l
-  integer(8) :: centre(3), lower(3), upper(3)
-  real(8) :: d(3), r2
+  integer, intent(in) :: npencil, ncell, dims(3), pencil_ptr(npencil + 1), cell_i(ncell)
+  integer, intent(in) :: start(ncell + 1), i0, i1, j, l
+  integer, intent(out) :: first, last
+  integer :: q, c, c_end
 
-  !$omp parallel do schedule(dynamic, 256) private(k, c, i, j, l, centre, lower, upper, d, r2)
+  q = j + dims(2) * l + 1
+  call first_cell_from(ncell, cell_i, pencil_ptr(q) + 1, pencil_ptr(q + 1), i0, c)
+  c_end = c
+  do while (c_end <= pencil_ptr(q + 1))
+    if (cell_i(c_end) > i1) exit
+    c_end = c_end + 1
+  end do
+  first = start(c)
+  last = start(c_end)
+end subroutine pencil_range
+
+! The cells lo(:)..hi(:) that the ball of radius r around x overlaps, clipped to the grid;
+! empty = .true. if it overlaps none. The reach is widened by 1e-9 r plus a few ulps of the
+! coordinates, so that rounding in the cell arithmetic can only add a cell, never lose one.
+subroutine cell_window(x, r, axes, origin, cell, dims, lo, hi, empty)
+  implicit none
+  real(8), intent(in) :: x(3), r, origin(3), cell
+  integer, intent(in) :: axes(3), dims(3)
+  integer, intent(out) :: lo(3), hi(3)
+  logical, intent(out) :: empty
+  real(8) :: reach(3), rel(3)
+
+  rel = x(axes) - origin
+  reach = r * (1d0 + 1d-9) + 8d0 * spacing(abs(rel) + abs(origin) + r)
+  ! clipped in real arithmetic first, so that a far point cannot overflow the integers
+  lo = int(max(floor(max((rel - reach) / cell, -1d0)), 0))
+  hi = int(min(floor(min((rel + reach) / cell, real(dims, 8))), dims - 1))
+  empty = any(lo > hi)
+end subroutine cell_window
+
+! Sort a(1:n) in increasing order (Shell sort, Ciura's gaps: rows hold tens to hundreds).
+subroutine sort_row(n, a)
+  implicit none
+  integer, intent(in) :: n
+  integer, intent(inout) :: a(n)
+  integer, parameter :: gaps(9) = [1750, 701, 301, 132, 57, 23, 10, 4, 1]
+  integer :: g, gap, i, j, v
+
+  do g = 1, 9
+    gap = gaps(g)
+    if (gap >= n) cycle
+    do i = gap + 1, n
+      v = a(i)
+      j = i
+      do while (j > gap)
+        if (a(j - gap) <= v) exit
+        a(j) = a(j - gap)
+        j = j - gap
+      end do
+      a(j) = v
+    end do
+  end do
+end subroutine sort_row
+
+! counts(p) = number of targets within radius(p) of x(:, p) (0 where skip(p) /= 0).
+subroutine count_within(m, n, npencil, ncell, x, xs, order, radius, skip, exclude_self, axes, &
+                        origin, cell, dims, pencil_ptr, cell_i, start, counts)
+  implicit none
+  integer, intent(in) :: m, n, npencil, ncell, exclude_self
+  real(8), intent(in) :: x(3, m), xs(3, n), radius(m), origin(3), cell
+  integer, intent(in) :: order(n), skip(m), axes(3), dims(3), pencil_ptr(npencil + 1)
+  integer, intent(in) :: cell_i(ncell), start(ncell + 1)
+  integer, intent(inout) :: counts(m)
+  integer :: p, k, j, l, self, found, first, last, lo(3), hi(3)
+  real(8) :: d(3), r2
+  logical :: empty
+
+  !$omp parallel do schedule(dynamic, 256) &
+  !$omp private(k, j, l, self, found, first, last, lo, hi, d, r2, empty)
   do p = 1, m
-    missing(p) = 0
+    counts(p) = 0
     if (skip(p) /= 0) cycle
+    call cell_window(x(:, p), radius(p), axes, origin, cell, dims, lo, hi, empty)
+    if (empty) cycle
     r2 = radius(p) * radius(p)
-    centre = floor((x(:, p) - origin) / cell, kind=8)
-    lower = max(centre - 1, 0_8)
-    upper = min(centre + 1, dims - 1)
-    do l = int(lower(3)), int(upper(3))
-      do j = int(lower(2)), int(upper(2))
-        do i = int(lower(1)), int(upper(1))
-          call find_cell(ncell, keys, i + dims(1) * (j + dims(2) * int(l, 8)), c)
-          if (c == 0) cycle
-          do k = start(c) + 1, start(c + 1)
-            d = xa(:, order(k) + 1) - x(:, p)
-            if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) missing(p) = missing(p) + 1
-          end do
+    self = -1
+    if (exclude_self /= 0) self = p - 1
+    found = 0
+    do l = lo(3), hi(3)
+      do j = lo(2), hi(2)
+        call pencil_range(npencil, ncell, dims, pencil_ptr, cell_i, start, lo(1), hi(1), j, l, &
+                          first, last)
+        do k = first + 1, last
+          d = xs(:, k) - x(:, p)
+          if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) then
+            if (order(k) /= self) found = found + 1
+          end if
         end do
       end do
     end do
+    counts(p) = found
+  end do
+  !$omp end parallel do
+end subroutine count_within
+
+! indices(indptr(p) + 1 : indptr(p + 1)) = the targets within radius(p) of x(:, p), in
+! increasing order; indptr from the counts of count_within on the same arguments.
+subroutine fill_within(m, n, npencil, ncell, nnz, x, xs, order, radius, skip, exclude_self, &
+                       axes, origin, cell, dims, pencil_ptr, cell_i, start, indptr, indices)
+  implicit none
+  integer, intent(in) :: m, n, npencil, ncell, nnz, exclude_self
+  real(8), intent(in) :: x(3, m), xs(3, n), radius(m), origin(3), cell
+  integer, intent(in) :: order(n), skip(m), axes(3), dims(3), pencil_ptr(npencil + 1)
+  integer, intent(in) :: cell_i(ncell), start(ncell + 1), indptr(m + 1)
+  integer, intent(inout) :: indices(nnz)
+  integer :: p, k, j, l, self, next, first, last, lo(3), hi(3)
+  real(8) :: d(3), r2
+  logical :: empty
+
+  !$omp parallel do schedule(dynamic, 256) &
+  !$omp private(k, j, l, self, next, first, last, lo, hi, d, r2, empty)
+  do p = 1, m
+    if (skip(p) /= 0 .or. indptr(p + 1) == indptr(p)) cycle
+    call cell_window(x(:, p), radius(p), axes, origin, cell, dims, lo, hi, empty)
+    r2 = radius(p) * radius(p)
+    self = -1
+    if (exclude_self /= 0) self = p - 1
+    next = indptr(p)
+    do l = lo(3), hi(3)
+      do j = lo(2), hi(2)
+        call pencil_range(npencil, ncell, dims, pencil_ptr, cell_i, start, lo(1), hi(1), j, l, &
+                          first, last)
+        do k = first + 1, last
+          d = xs(:, k) - x(:, p)
+          if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) then
+            if (order(k) /= self .and. next < indptr(p + 1)) then
+              next = next + 1
+              indices(next) = order(k)
+            end if
+          end if
+        end do
+      end do
+    end do
+    call sort_row(next - indptr(p), indices(indptr(p) + 1 : next))
+  end do
+  !$omp end parallel do
+end subroutine fill_within
+
+! missing(p) = number of targets within radius(p) of point p that are not in its list
+! (indptr, indices): all targets within radius(p) (through the cell list, which holds only the
+! targets that count) minus the listed ones within radius(p) that count (target_skip(q) == 0),
+! both with the same arithmetic, so that a pair is judged alike in both counts. 0 where
+! skip(p) /= 0. xt(:, q) are the targets' coordinates by id (xs is xt in cell order).
+subroutine count_missing(m, n, nt, npencil, ncell, nnz, x, xs, order, xt, radius, indptr, &
+                         indices, skip, target_skip, exclude_self, axes, origin, cell, dims, &
+                         pencil_ptr, cell_i, start, missing)
+  implicit none
+  integer, intent(in) :: m, n, nt, npencil, ncell, nnz, exclude_self
+  real(8), intent(in) :: x(3, m), xs(3, n), xt(3, nt), radius(m), origin(3), cell
+  integer, intent(in) :: order(n), indptr(m + 1), indices(nnz), skip(m), target_skip(nt)
+  integer, intent(in) :: axes(3), dims(3), pencil_ptr(npencil + 1), cell_i(ncell)
+  integer, intent(in) :: start(ncell + 1)
+  integer, intent(inout) :: missing(m)
+  integer :: p, k, q
+  real(8) :: d(3), r2
+
+  call count_within(m, n, npencil, ncell, x, xs, order, radius, skip, exclude_self, axes, &
+                    origin, cell, dims, pencil_ptr, cell_i, start, missing)
+  !$omp parallel do schedule(static) private(k, q, d, r2)
+  do p = 1, m
+    if (skip(p) /= 0) cycle
+    r2 = radius(p) * radius(p)
     do k = indptr(p) + 1, indptr(p + 1)
-      d = xa(:, indices(k) + 1) - x(:, p)
+      q = indices(k) + 1
+      if (target_skip(q) /= 0) cycle
+      d = xt(:, q) - x(:, p)
       if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) missing(p) = missing(p) - 1
     end do
   end do
   !$omp end parallel do
-end subroutine count_missing_nodes
+end subroutine count_missing
+
+! The transposed lists of a CSR (indptr, indices) over n targets: for target a, the entries
+! entry(node_ptr(a) + 1 : node_ptr(a + 1)) (0-based) of the CSR that refer to it, in increasing
+! order, and their rows entry_row. A counting sort, so serial and bitwise deterministic.
+subroutine transpose_csr(m, n, nnz, indptr, indices, node_ptr, entry, entry_row)
+  implicit none
+  integer, intent(in) :: m, n, nnz
+  integer, intent(in) :: indptr(m + 1), indices(nnz)
+  integer, intent(inout) :: node_ptr(n + 1), entry(nnz), entry_row(nnz)
+  integer :: p, k, a, next
+
+  node_ptr = 0
+  do k = 1, nnz
+    a = indices(k) + 2
+    node_ptr(a) = node_ptr(a) + 1
+  end do
+  do a = 2, n + 1
+    node_ptr(a) = node_ptr(a) + node_ptr(a - 1)
+  end do
+  ! node_ptr(a) is now the offset of target a (1-based): it serves as the fill position of a and
+  ! ends as the offset of a + 1, hence the shift below.
+  do p = 1, m
+    do k = indptr(p) + 1, indptr(p + 1)
+      a = indices(k) + 1
+      next = node_ptr(a) + 1
+      node_ptr(a) = next
+      entry(next) = k - 1
+      entry_row(next) = p - 1
+    end do
+  end do
+  do a = n + 1, 2, -1
+    node_ptr(a) = node_ptr(a - 1)
+  end do
+  node_ptr(1) = 0
+end subroutine transpose_csr

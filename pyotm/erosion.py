@@ -20,11 +20,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.spatial import cKDTree
 
 from . import _kernels
 from ._threads import using_threads
+from .neighbours import CELL_FRACTION, CellList, count_missing, within_radius
 
 #: Normalising constant of eq. (3) in 3-D: the value for which the ball average of the LEFM
 #: mode-I crack-front field returns Griffith's G = K^2 (1 - nu^2) / E, 64 (1 - nu) / (3 (5 - 8 nu)),
@@ -75,28 +74,21 @@ def _csr(indptr, indices, m: int, n_targets: int, what: str) -> tuple[np.ndarray
     return indptr, indices
 
 
-def pairs_to_csr(pairs: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray]:
-    """Symmetric CSR list (0-based np.intc indptr, indices) of the unordered ``pairs`` (P, 2)."""
-    rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(m, m)).tocsr()
-    graph.sort_indices()  # rows in increasing order, whatever points the list was built over
-    return (np.ascontiguousarray(graph.indptr, dtype=np.intc),
-            np.ascontiguousarray(graph.indices, dtype=np.intc))
-
-
 class EpsilonNeighbours:
     """Candidate epsilon-neighbours of every material point, reused across steps (Verlet skin).
 
-    The list holds every pair closer than ``epsilon + skin`` at the positions of its last build.
-    A pair's distance has changed since then by at most ``2 max_p |u_p - u_mean|`` (``u_mean``
-    the mean displacement of the points that count, so a body in flight costs nothing); while
-    that is within the skin, no neighbour can be missing. When it is not, the list is checked
-    exactly: the pairs within ``epsilon + skin/2`` that it holds are counted
-    (``fortran/erosion.f90``) and compared with scipy's ``cKDTree.count_neighbors``; if they
-    agree, the list is kept and the bound starts again from the current positions with half the
-    skin, otherwise it is rebuilt (cKDTree). The kernel keeps only the candidates within
-    ``epsilon`` of the current positions. A point's own index is not in its list.
+    The list holds every pair of intact points closer than ``epsilon + skin`` at the positions
+    of its last build, found through a cell list of the intact points in two OpenMP passes of
+    ``fortran/neighbours.f90`` (count, then fill) straight into CSR, rows in increasing order:
+    the pairs of a cKDTree ``query_pairs`` (tests/test_erosion.py). A pair's distance has
+    changed since then by at most ``2 max_p |u_p - u_mean|`` (``u_mean`` the mean displacement
+    of the points that count, so a body in flight costs nothing); while that is within the skin,
+    no neighbour can be missing. When it is not, the list is checked exactly: through a new
+    cell list, the intact points within ``epsilon + skin/2`` of each intact point that its row
+    lacks are counted (``count_missing``); if there are none, the list is kept and the bound
+    starts again from the current positions with half the skin, otherwise it is rebuilt. The
+    kernel keeps only the candidates within ``epsilon`` of the current positions. A point's own
+    index is not in its list.
     """
 
     def __init__(self, epsilon: float, skin: float):
@@ -131,11 +123,20 @@ class EpsilonNeighbours:
                 self._build(x, intact)
         return self.indptr, self.indices
 
+    def _cells(self, x: np.ndarray, keep: np.ndarray, radius: float) -> CellList:
+        return CellList(x[keep], CELL_FRACTION * radius, ids=keep)
+
     def _build(self, x: np.ndarray, intact: np.ndarray) -> None:
         keep = np.flatnonzero(intact)
-        pairs = cKDTree(x[keep]).query_pairs(self.epsilon + self.skin, output_type="ndarray")
-        self.indptr, self.indices = pairs_to_csr(keep[pairs], len(x))
-        self._x_reference, self._covered = x.copy(), self.epsilon + self.skin
+        radius = self.epsilon + self.skin
+        if len(keep):
+            self.indptr, self.indices = within_radius(self._cells(x, keep, radius), x,
+                                                      np.full(len(x), radius), ~intact,
+                                                      exclude_self=True)
+        else:
+            self.indptr = np.zeros(len(x) + 1, dtype=np.intc)
+            self.indices = np.zeros(0, dtype=np.intc)
+        self._x_reference, self._covered = x.copy(), radius
         self.builds += 1
 
     def _within_bound(self, x: np.ndarray, intact: np.ndarray) -> bool:
@@ -148,15 +149,12 @@ class EpsilonNeighbours:
     def _complete(self, x: np.ndarray, intact: np.ndarray, radius: float) -> bool:
         """Whether the list holds every pair of intact points within ``radius`` of each other."""
         keep = np.flatnonzero(intact)
-        tree = cKDTree(x[keep])
-        # ordered pairs, self-pairs removed; the tree's radius is widened by 1e-9 so that
-        # rounding at the sphere can only cause a needless rebuild, never hide a missing pair
-        present = tree.count_neighbors(tree, radius * (1 + 1e-9)) - len(keep)
-        counts = np.empty(len(x), dtype=np.intc)
-        indices = self.indices if len(self.indices) else np.zeros(1, dtype=np.intc)
-        _kernels.count_listed_pairs_within(x.T, (~intact).astype(np.intc), self.indptr, indices,
-                                           radius, counts)
-        return int(counts.sum()) == int(present)
+        if not len(keep):
+            return True
+        failed = ~intact
+        missing = count_missing(self._cells(x, keep, radius), x, x, np.full(len(x), radius),
+                                self.indptr, self.indices, failed, failed, exclude_self=True)
+        return not np.any(missing)
 
 
 def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: float,

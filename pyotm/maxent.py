@@ -7,13 +7,12 @@ The formulas, parameters and defaults are in ``docs/maxent.md``; the kernel is
 from __future__ import annotations
 
 from dataclasses import dataclass
-from itertools import chain
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from . import _kernels
-from ._threads import max_threads, using_threads
+from ._threads import using_threads
+from .neighbours import CELL_FRACTION, CellList, within_radius
 
 # Newton on log Z stops when |r|/h <= RESIDUAL_TOL (r = sum_a N_a (x - x_a), the first-order
 # consistency residual), so that sum N_a x_a = x holds to ~1e-13 h; MAX_ITERATIONS bounds it
@@ -58,16 +57,14 @@ def support_radius(spacing, gamma: float = 1.8, tol0: float = 1e-6):
     return np.asarray(spacing, dtype=np.float64) * np.sqrt(-np.log(tol0) / gamma)
 
 
-def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius, workers: int = 1
-                    ) -> tuple[np.ndarray, np.ndarray]:
+def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius) -> tuple[np.ndarray, np.ndarray]:
     """CSR ``(indptr, indices)`` (np.intc) of the nodes within ``radius`` (float or (M,)) of each
-    point, by a scipy cKDTree range search on ``workers`` threads; rows in increasing node order."""
-    rows = cKDTree(nodes).query_ball_point(points, radius, return_sorted=True, workers=workers)
-    counts = np.fromiter(map(len, rows), dtype=np.intp, count=len(rows))
-    indptr = np.zeros(len(rows) + 1, dtype=np.intc)
-    np.cumsum(counts, out=indptr[1:])
-    indices = np.fromiter(chain.from_iterable(rows), dtype=np.intc, count=int(indptr[-1]))
-    return indptr, indices
+    point, rows in increasing node order: the cell-list search of ``pyotm.neighbours``, on the
+    current OpenMP threads (the sets of a cKDTree ``query_ball_point``)."""
+    radius = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=np.float64),
+                                                  (len(points),)))
+    cells = CellList(nodes, CELL_FRACTION * float(np.median(radius)) if len(radius) else 1.0)
+    return within_radius(cells, points, radius)
 
 
 def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=None, lam0=None,
@@ -92,7 +89,7 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         of the exact support, whatever the skin of the list.
     lam0 : optional (M, 3) warm start for the multipliers [1/m] (``ShapeFunctions.lam`` of a
         previous call); default zero.
-    threads : optional number of OpenMP threads for this call (and of kd-tree workers); default
+    threads : optional number of OpenMP threads for this call (and of the neighbour search); default
         the current OpenMP setting.
     skip : optional (M,) bool, points not to compute (their rows are zeros, status 0), e.g.
         points that have left the simulation.
@@ -120,8 +117,7 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
     lam = np.zeros((m, 3)) if lam0 is None else _lam0(lam0, m)
     with using_threads(threads):
         if neighbours is None:
-            indptr, indices = ball_neighbours(nodes, points, support_radius(h, gamma, tol0),
-                                              workers=max_threads())
+            indptr, indices = ball_neighbours(nodes, points, support_radius(h, gamma, tol0))
         else:
             indptr, indices = _csr(neighbours, m, len(nodes))
         if strict:

@@ -1,7 +1,9 @@
 """Nodal neighbourhoods of the material points (Algorithm 1, line 9) as Verlet lists.
 
-A material point's list holds every node within ``support + skin`` of it, found with scipy's
-``cKDTree``. The lists stay valid while no node has moved relative to a material point by more
+A material point's list holds every node within ``support + skin`` of it, in increasing node
+order, found through a cell list of the nodes by two OpenMP passes of ``fortran/neighbours.f90``
+(count, then fill) straight into CSR; they are the sets a cKDTree range search would give
+(tests/test_neighbours.py). The lists stay valid while no node has moved relative to a material point by more
 than the skin allows since the last build: a node that was farther than ``support + skin`` can
 have come within ``support`` only if ``|u_a - u_p| > skin``, and
 ``|u_a - u_p| <= max_a |u_a - u_mean| + |u_p - u_mean|`` for any common translation ``u_mean``
@@ -13,8 +15,9 @@ lists are complete within that radius and the bound starts again from the curren
 otherwise they are rebuilt. The bound is global (the fastest node counts against every point),
 so fragments flying apart fail it at every step; the exact check, a small fraction of the cost
 of a rebuild (benchmarks/bench_neighbours.py), keeps the lists while no node has really entered
-a support. The transposed lists
-(node -> CSR entries) are kept for the race-free nodal gather of ``fortran/assembly.f90``.
+a support. Points that are skipped (discarded) get empty rows at a build. The transposed lists
+(node -> CSR entries, a counting sort) are kept for the race-free nodal gather of
+``fortran/assembly.f90``.
 """
 
 from __future__ import annotations
@@ -22,30 +25,107 @@ from __future__ import annotations
 import numpy as np
 
 from . import _kernels
-from .maxent import ball_neighbours
+from ._threads import using_threads
 
 
 class CellList:
-    """Nodes binned in cubic cells of side ``cell`` [m], for ``fortran/neighbours.f90``.
+    """Targets (nodes, or material points) binned in cubic cells, for ``fortran/neighbours.f90``.
 
-    Cell ``(i, j, k) = floor((x - origin) / cell)`` has the key ``i + dims[0] (j + dims[1] k)``;
-    ``keys`` are the occupied cells' keys (increasing, int64), and the nodes of ``keys[c]`` are
-    ``order[start[c]:start[c + 1]]``. ``keys`` is None if the keys would overflow 64 bits.
+    The axes are taken in the order ``axes`` (thinnest extent first; 1-based for Fortran):
+    cell ``(i, j, l) = floor((x[axes - 1] - origin) / cell)``, ``0 <= (i, j, l) < dims``. The
+    occupied cells are sorted by ``(l, j, i)``; pencil ``j + dims[1] l`` holds the cells
+    ``pencil_ptr[q]:pencil_ptr[q + 1]``, whose ``i`` are ``cell_i``; the targets of cell ``c``
+    are ``order[start[c]:start[c + 1]]`` (increasing ids; ``ids[order]`` if ``ids`` is given)
+    and ``xs`` their coordinates in that order. ``cell`` [m] is the requested side, doubled
+    while there would be more than ``max(8 n, 2^20)`` pencils (targets spread very far).
     """
 
-    def __init__(self, x_nodes: np.ndarray, cell: float):
-        self.cell = cell
-        self.origin = x_nodes.min(axis=0)
-        ijk = np.floor((x_nodes - self.origin) / cell)
-        self.dims = (ijk.max(axis=0) + 1).astype(np.int64)
-        self.keys = None
-        if float(np.prod(self.dims.astype(float))) >= 2.0**62:
-            return
-        ijk = ijk.astype(np.int64)
-        key = ijk[:, 0] + self.dims[0] * (ijk[:, 1] + self.dims[1] * ijk[:, 2])
-        self.order = np.argsort(key, kind="stable").astype(np.intc)
-        self.keys, first = np.unique(key[self.order], return_index=True)
+    def __init__(self, x: np.ndarray, cell: float, ids: np.ndarray | None = None):
+        if not (np.isfinite(cell) and cell > 0):
+            raise ValueError(f"cell = {cell!r} must be a finite length > 0")
+        if len(x) == 0:
+            raise ValueError("a cell list needs at least one target")
+        low = x.min(axis=0)
+        extent = x.max(axis=0) - low
+        axes = np.argsort(extent, kind="stable")
+        limit = max(8 * len(x), 2**20)
+        while (np.floor(extent[axes[1]] / cell) + 1) * (np.floor(extent[axes[2]] / cell) + 1) > limit:
+            cell *= 2.0
+        self.cell = float(cell)
+        self.axes = (axes + 1).astype(np.intc)
+        self.origin = np.ascontiguousarray(low[axes])
+        ijk = np.floor((x[:, axes] - self.origin) / self.cell).astype(np.int64)
+        dims = ijk.max(axis=0) + 1
+        self.dims = dims.astype(np.intc)
+        key = ijk[:, 0] + dims[0] * (ijk[:, 1] + dims[1] * ijk[:, 2])
+        order = np.argsort(key, kind="stable")
+        self.xs = np.ascontiguousarray(x[order])
+        key = key[order]
+        first = np.flatnonzero(np.concatenate(([True], key[1:] != key[:-1])))
+        cells = key[first]
         self.start = np.append(first, len(key)).astype(np.intc)
+        self.cell_i = (cells % dims[0]).astype(np.intc)
+        pencil = cells // dims[0]
+        self.pencil_ptr = np.searchsorted(pencil, np.arange(dims[1] * dims[2] + 1)).astype(np.intc)
+        self.order = (order if ids is None else ids[order]).astype(np.intc)
+
+    def arguments(self) -> tuple:
+        """The cell-list arguments of the kernels, in their order."""
+        return (self.axes, self.origin, self.cell, self.dims, self.pencil_ptr, self.cell_i,
+                self.start)
+
+
+def within_radius(cells: CellList, x: np.ndarray, radius: np.ndarray, skip: np.ndarray | None = None,
+                  exclude_self: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """CSR ``(indptr, indices)`` (np.intc, rows increasing) of the targets of ``cells`` within
+    ``radius (M,)`` of each point ``x (M, 3)``: ``|x_t - x_p|^2 <= radius_p^2`` as cKDTree
+    tests it. Rows of ``skip`` points are empty; with ``exclude_self`` (targets = the points)
+    a point is not listed in its own row. Two OpenMP passes: count, then fill and sort."""
+    m = len(x)
+    if m == 0:
+        return np.zeros(1, dtype=np.intc), np.zeros(0, dtype=np.intc)
+    skip = np.zeros(m, dtype=np.intc) if skip is None else np.ascontiguousarray(skip, dtype=np.intc)
+    counts = np.empty(m, dtype=np.intc)
+    _kernels.count_within(x.T, cells.xs.T, cells.order, radius, skip, int(exclude_self),
+                          *cells.arguments(), counts)
+    indptr = np.zeros(m + 1, dtype=np.intc)
+    np.cumsum(counts, out=indptr[1:])
+    indices = np.empty(max(int(indptr[-1]), 1), dtype=np.intc)  # f2py needs a non-empty array
+    _kernels.fill_within(x.T, cells.xs.T, cells.order, radius, skip, int(exclude_self),
+                         *cells.arguments(), indptr, indices)
+    return indptr, indices[:indptr[-1]]
+
+
+def count_missing(cells: CellList, x: np.ndarray, x_targets: np.ndarray, radius: np.ndarray,
+                  indptr: np.ndarray, indices: np.ndarray, skip: np.ndarray,
+                  target_skip: np.ndarray, exclude_self: bool = False) -> np.ndarray:
+    """Number (M,) of the targets in ``cells`` within ``radius`` of each point that its CSR row
+    lacks (``fortran/neighbours.f90``, count_missing); 0 for ``skip`` points. ``x_targets`` are
+    all targets' coordinates by id, ``target_skip`` those not in ``cells``."""
+    missing = np.empty(len(x), dtype=np.intc)
+    indices = indices if len(indices) else np.zeros(1, dtype=np.intc)
+    _kernels.count_missing(x.T, cells.xs.T, cells.order, x_targets.T, radius, indptr, indices,
+                           np.ascontiguousarray(skip, dtype=np.intc),
+                           np.ascontiguousarray(target_skip, dtype=np.intc), int(exclude_self),
+                           *cells.arguments(), missing)
+    return missing
+
+
+def transposed(indptr: np.ndarray, indices: np.ndarray, n: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(node_ptr (n+1,), entry (nnz,), entry_row (nnz,))``: for target ``a`` the CSR entries
+    ``entry[node_ptr[a]:node_ptr[a+1]]`` that refer to it, increasing, and their rows."""
+    nnz = len(indices)
+    node_ptr = np.zeros(n + 1, dtype=np.intc)
+    entry = np.empty(nnz, dtype=np.intc)
+    entry_row = np.empty(nnz, dtype=np.intc)
+    if nnz:
+        _kernels.transpose_csr(indptr, indices, node_ptr, entry, entry_row)
+    return node_ptr, entry, entry_row
+
+
+#: Side of the cells as a fraction of the typical search radius (benchmarks/bench_neighbours.py).
+CELL_FRACTION = 0.5
 
 
 class NodalNeighbourhoods:
@@ -62,7 +142,7 @@ class NodalNeighbourhoods:
         if not skin >= 0:
             raise ValueError(f"skin = {skin!r} must be >= 0 (a fraction of the support radius)")
         self.skin = float(skin)
-        self.workers = -1 if threads is None else int(threads)
+        self.threads = threads
         self.builds = 0
         self.checks = 0
         self._x_nodes = self._x_points = self._radius = None
@@ -77,12 +157,14 @@ class NodalNeighbourhoods:
         """
         skip = np.zeros(len(x_points), dtype=bool) if skip is None else np.asarray(skip, dtype=bool)
         if self._x_nodes is None or self._unreliable(x_nodes, x_points, skip):
-            self._build(x_nodes, x_points, support_radius)
+            self._build(x_nodes, x_points, support_radius, skip)
             return True
         if not self._within_bound(x_nodes, x_points, support_radius, skip):
             radius = support_radius * (1 + 0.5 * self.skin)
-            if not self._complete(x_nodes, x_points, radius, skip):
-                self._build(x_nodes, x_points, support_radius)
+            with using_threads(self.threads):
+                complete = self._complete(x_nodes, x_points, radius, skip)
+            if not complete:
+                self._build(x_nodes, x_points, support_radius, skip)
                 return True
             self._set_reference(x_nodes, x_points, radius, skip)
             self.checks += 1
@@ -106,13 +188,9 @@ class NodalNeighbourhoods:
         """Whether every node within ``radius`` of each point not skipped is in its list."""
         if np.all(skip):
             return True
-        cells = CellList(x_nodes, float(np.max(radius[~skip])))
-        if cells.keys is None:
-            return False  # nodes spread too far for 64-bit cell keys: rebuild instead
-        missing = np.empty(len(x_points), dtype=np.intc)
-        _kernels.count_missing_nodes(x_points.T, x_nodes.T, radius, self.indptr, self.indices,
-                                     skip.astype(np.intc), cells.origin, cells.cell, cells.dims,
-                                     cells.keys, cells.start, cells.order, missing)
+        cells = CellList(x_nodes, CELL_FRACTION * float(np.median(radius[~skip])))
+        missing = count_missing(cells, x_points, x_nodes, radius, self.indptr, self.indices,
+                                skip, np.zeros(len(x_nodes), dtype=np.intc))
         return not np.any(missing)
 
     def _set_reference(self, x_nodes, x_points, radius, skip) -> None:
@@ -121,15 +199,19 @@ class NodalNeighbourhoods:
         self._radius = np.array(radius, dtype=np.float64)
         self._unchecked = skip.copy()
 
-    def _build(self, x_nodes, x_points, support_radius) -> None:
-        radius = np.asarray(support_radius, dtype=np.float64)
-        self.indptr, self.indices = ball_neighbours(x_nodes, x_points, radius * (1 + self.skin),
-                                                    workers=self.workers)
-        counts = np.diff(self.indptr)
-        self.entry = np.argsort(self.indices, kind="stable").astype(np.intc)
-        self.entry_row = np.repeat(np.arange(len(x_points), dtype=np.intc), counts)[self.entry]
-        self.node_ptr = np.zeros(len(x_nodes) + 1, dtype=np.intc)
-        np.cumsum(np.bincount(self.indices, minlength=len(x_nodes)), out=self.node_ptr[1:])
-        self._set_reference(x_nodes, x_points, radius * (1 + self.skin),
-                            np.zeros(len(x_points), dtype=bool))
+    def _build(self, x_nodes, x_points, support_radius, skip=None) -> None:
+        """Lists of every node within ``support_radius (1 + skin)`` of each point; ``skip``
+        points get empty rows (and are marked unchecked: needing one again rebuilds)."""
+        skip = np.zeros(len(x_points), dtype=bool) if skip is None else skip
+        radius = np.asarray(support_radius, dtype=np.float64) * (1 + self.skin)
+        if np.all(skip) or len(x_nodes) == 0:
+            self.indptr = np.zeros(len(x_points) + 1, dtype=np.intc)
+            self.indices = np.zeros(0, dtype=np.intc)
+        else:
+            cells = CellList(x_nodes, CELL_FRACTION * float(np.median(radius[~skip])))
+            with using_threads(self.threads):
+                self.indptr, self.indices = within_radius(cells, x_points, radius, skip)
+        self.node_ptr, self.entry, self.entry_row = transposed(self.indptr, self.indices,
+                                                               len(x_nodes))
+        self._set_reference(x_nodes, x_points, radius, skip)
         self.builds += 1

@@ -107,10 +107,10 @@ def test_skipped_points_are_not_checked_until_needed_again():
                                                                              len(x_nodes)))
 
 
-@pytest.mark.parametrize("cell_factor", [1.0, 3.7])
+@pytest.mark.parametrize("cell_factor", [0.3, 1.0, 3.7])
 def test_missing_node_kernel_matches_numpy_and_copies_nothing(no_array_copies, cell_factor):
-    """count_missing_nodes = nodes within radius(p) minus the listed ones there, for stale lists
-    (nodes and points moved after the build), any cell size >= the largest radius."""
+    """count_missing = nodes within radius(p) minus the listed ones there, for stale lists
+    (nodes and points moved after the build), cells smaller or larger than the radii."""
     rng = np.random.default_rng(5)
     x_nodes, x_points = rng.random((300, 3)), rng.random((200, 3))
     nb = NodalNeighbourhoods(skin=0.5)
@@ -119,18 +119,18 @@ def test_missing_node_kernel_matches_numpy_and_copies_nothing(no_array_copies, c
     x_points += rng.normal(scale=0.05, size=x_points.shape)
     x_nodes[:10] += 3.0  # a few nodes far away: many empty cells between
     radius = rng.uniform(0.05, 0.3, 200)
-    skip = rng.random(200) < 0.2
-    cells = CellList(x_nodes, cell_factor * radius[~skip].max())
+    skip = (rng.random(200) < 0.2).astype(np.intc)
+    cells = CellList(x_nodes, cell_factor * np.median(radius))
     missing = np.empty(200, dtype=np.intc)
     with no_array_copies():
-        _kernels.count_missing_nodes(x_points.T, x_nodes.T, radius, nb.indptr, nb.indices,
-                                     skip.astype(np.intc), cells.origin, cells.cell, cells.dims,
-                                     cells.keys, cells.start, cells.order, missing)
+        _kernels.count_missing(x_points.T, cells.xs.T, cells.order, x_nodes.T, radius, nb.indptr,
+                               nb.indices, skip, np.zeros(300, dtype=np.intc), 0,
+                               *cells.arguments(), missing)
     within = exact_neighbours(x_nodes, x_points, radius)
     expected = np.sum(within & ~listed(nb, 200, 300), axis=1)
-    expected[skip] = 0
+    expected[skip != 0] = 0
     assert np.array_equal(missing, expected)
-    assert np.any(expected > 0) and np.any(expected[~skip] == 0)  # both outcomes occur
+    assert np.any(expected > 0) and np.any(expected[skip == 0] == 0)  # both outcomes occur
 
 
 def test_transposed_lists_are_consistent():
