@@ -28,6 +28,7 @@ kernel_sources = files(
   'fortran/maxent.f90',
   'fortran/neighbours.f90',
   'fortran/erosion.f90',
+  'fortran/csr.f90',
   'fortran/tensor_utils.f90',
   'fortran/viscoplastic.f90',
 )

@@ -85,6 +85,7 @@ def time_steps(args) -> list[dict]:
             "eps_builds_checks": [counts[2] - counts0[2], counts[3] - counts0[3]],
             "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
             "digest": _digest(sim),
+            "energies_J": [sim.internal_work, sim.eroded_energy, sim.discarded_kinetic_energy],
         })
         print(json.dumps(results[-1]), flush=True)
     return results

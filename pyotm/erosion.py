@@ -253,13 +253,13 @@ def discarded_points(indptr, indices, failed, previously_discarded=None) -> np.n
     m = len(failed)
     failed = _per_point("failed", failed, m, np.bool_)
     indptr, indices = _csr(indptr, indices, m, np.iinfo(np.intc).max, "node indices")
-    counts = np.diff(indptr)
     n_nodes = int(indices.max()) + 1 if len(indices) else 0
-    live = np.zeros(n_nodes, dtype=bool)
-    live[indices[np.repeat(~failed, counts)]] = True
-    live_per_point = np.bincount(np.repeat(np.arange(m), counts), weights=live[indices],
-                                 minlength=m)
-    discarded = failed & (live_per_point == 0)
+    live = np.empty(max(n_nodes, 1), dtype=np.intc)
+    unconnected = np.zeros(m, dtype=np.intc)
+    if m:
+        _kernels.unconnected_failed_points(indptr, indices if len(indices) else live,
+                                           failed.astype(np.intc), live, unconnected)
+    discarded = unconnected.astype(bool)
     if previously_discarded is not None:
         previously_discarded = _per_point("previously_discarded", previously_discarded, m, np.bool_)
         if np.any(previously_discarded & ~failed):

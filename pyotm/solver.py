@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import assembly, maxent
+from . import _kernels, assembly, maxent
 from ._threads import using_threads
 from .erosion import discarded_points
 from .errors import SimulationError
@@ -286,13 +286,17 @@ class Simulation:
     def _discard(self, discarded: np.ndarray, shape=None) -> None:
         """Make ``discarded`` the discarded set; book the kinetic energy the new ones take off the
         nodes, ``1/2 m_p sum_a N_a |v_a|^2`` with the ``N_a`` of ``shape`` (default: current)
-        that lumped their mass."""
-        newly = np.flatnonzero(discarded & ~self.discarded)
+        that lumped their mass (``fortran/csr.f90``, one OpenMP loop over the new points)."""
+        newly = np.flatnonzero(discarded & ~self.discarded).astype(np.intc)
         if len(newly):
             shape = self.shape if shape is None else shape
             speed2 = np.sum(self.nodes.v**2, axis=1)
-            lumped = [shape.values[shape.indptr[p]:shape.indptr[p + 1]]
-                      @ speed2[shape.indices[shape.indptr[p]:shape.indptr[p + 1]]] for p in newly]
+            lumped = np.empty(len(newly))
+            if len(shape.indices):
+                _kernels.lumped_speed_squared(shape.indptr, shape.indices, shape.values, speed2,
+                                              newly, lumped)
+            else:
+                lumped.fill(0.0)
             self.discarded_kinetic_energy += 0.5 * float(np.dot(self.material_points.mass[newly],
                                                                 lumped))
         self.discarded = discarded
@@ -300,11 +304,14 @@ class Simulation:
     def support(self) -> tuple[np.ndarray, np.ndarray]:
         """CSR ``(indptr, indices)`` of the nodes with a non-zero shape function at each point:
         the max-ent supports, without the extra candidates of the Verlet lists."""
-        inside = self.shape.values != 0
-        kept_before = np.zeros(len(inside) + 1, dtype=np.intp)  # nonzero entries before entry k
-        np.cumsum(inside, out=kept_before[1:])
-        indptr = kept_before[self.shape.indptr].astype(np.intc)  # empty rows anywhere are fine
-        return indptr, self.shape.indices[inside]
+        shape = self.shape
+        indptr = np.empty(len(shape.indptr), dtype=np.intc)
+        indices = np.empty(len(shape.indices), dtype=np.intc)
+        if len(shape.indices):
+            _kernels.nonzero_entries(shape.indptr, shape.indices, shape.values, indptr, indices)
+        else:
+            indptr.fill(0)
+        return indptr, indices[:indptr[-1]]
 
     def support_radius(self) -> np.ndarray:
         """Max-ent support radius ``h sqrt(-ln tol0 / gamma)`` of each material point [m]."""

@@ -1,0 +1,93 @@
+! Bookkeeping on the CSR lists of the material points (pyotm/solver.py, pyotm/erosion.py):
+! the max-ent supports (the entries with N_a /= 0), the failed points connected to no live node,
+! and the nodal kinetic energy that discarded points take off the nodes.
+
+! (out_ptr, out_indices) = the entries of (indptr, indices) whose value is not 0, row by row in
+! their order. out_indices must hold nnz entries; out_ptr(m + 1) is the number kept.
+subroutine nonzero_entries(m, nnz, indptr, indices, values, out_ptr, out_indices)
+  implicit none
+  integer, intent(in) :: m, nnz
+  integer, intent(in) :: indptr(m + 1), indices(nnz)
+  real(8), intent(in) :: values(nnz)
+  integer, intent(inout) :: out_ptr(m + 1), out_indices(nnz)
+  integer :: p, k, next
+
+  !$omp parallel do schedule(static) private(k, next)
+  do p = 1, m
+    next = 0
+    do k = indptr(p) + 1, indptr(p + 1)
+      if (values(k) /= 0d0) next = next + 1
+    end do
+    out_ptr(p + 1) = next
+  end do
+  !$omp end parallel do
+  out_ptr(1) = 0
+  do p = 1, m
+    out_ptr(p + 1) = out_ptr(p + 1) + out_ptr(p)
+  end do
+  !$omp parallel do schedule(static) private(k, next)
+  do p = 1, m
+    next = out_ptr(p)
+    do k = indptr(p) + 1, indptr(p + 1)
+      if (values(k) /= 0d0) then
+        next = next + 1
+        out_indices(next) = indices(k)
+      end if
+    end do
+  end do
+  !$omp end parallel do
+end subroutine nonzero_entries
+
+! live(a) = 1 if node a lies in the list of an intact point (failed(p) == 0), else 0;
+! unconnected(p) = 1 if p has failed and no node of its list is live, else 0.
+subroutine unconnected_failed_points(m, n, nnz, indptr, indices, failed, live, unconnected)
+  implicit none
+  integer, intent(in) :: m, n, nnz
+  integer, intent(in) :: indptr(m + 1), indices(nnz), failed(m)
+  integer, intent(inout) :: live(n), unconnected(m)
+  integer :: p, k
+
+  live = 0
+  do p = 1, m  ! serial: threads would race on live (benignly, but a race all the same)
+    if (failed(p) /= 0) cycle
+    do k = indptr(p) + 1, indptr(p + 1)
+      live(indices(k) + 1) = 1
+    end do
+  end do
+  !$omp parallel do schedule(static) private(k)
+  do p = 1, m
+    unconnected(p) = 0
+    if (failed(p) == 0) cycle
+    unconnected(p) = 1
+    do k = indptr(p) + 1, indptr(p + 1)
+      if (live(indices(k) + 1) /= 0) then
+        unconnected(p) = 0
+        exit
+      end if
+    end do
+  end do
+  !$omp end parallel do
+end subroutine unconnected_failed_points
+
+! lumped(i) = sum_k values(k) |v_a|^2 over the entries k (node a) of row rows(i) (0-based),
+! summed in row order: the nodal kinetic energy per unit mass that point rows(i) lumps.
+subroutine lumped_speed_squared(m, n, nnz, nrows, indptr, indices, values, speed2, rows, lumped)
+  implicit none
+  integer, intent(in) :: m, n, nnz, nrows
+  integer, intent(in) :: indptr(m + 1), indices(nnz), rows(nrows)
+  real(8), intent(in) :: values(nnz), speed2(n)
+  real(8), intent(inout) :: lumped(nrows)
+  integer :: i, k, p
+  real(8) :: s
+
+  !$omp parallel do schedule(static) private(k, p, s)
+  do i = 1, nrows
+    p = rows(i) + 1
+    s = 0d0
+    do k = indptr(p) + 1, indptr(p + 1)
+      s = s + values(k) * speed2(indices(k) + 1)
+    end do
+    lumped(i) = s
+  end do
+  !$omp end parallel do
+end subroutine lumped_speed_squared
