@@ -12,12 +12,15 @@
 ! through memory. The cells of a pencil are consecutive, so the targets of a run of cells
 ! i0..i1 of one pencil are one contiguous range: a ball is searched pencil by pencil, with a
 ! short binary search in each (pencils run along the thinnest axis). Any cell size works (the
-! window of cells a ball overlaps is computed per point).
+! window of cells a ball overlaps is computed per point); pyotm.neighbours.CELL_FRACTION says
+! which is used.
 !
 ! "Within radius r" is d(1)**2 + d(2)**2 + d(3)**2 <= r * r, summed in that order, as scipy's
 ! cKDTree does it, so that the lists are the same sets as the cKDTree ranges they replace.
-! A point with skip(p) /= 0 gets an empty row (count 0). With exclude_self /= 0 the targets are
-! the points themselves, and target p - 1 (0-based) is left out of row p.
+! Only the points listed in visit (0-based ids) are searched, in that order: the others get
+! empty rows (count 0). Visiting them in cell order keeps consecutive searches in the same
+! cells (the lists do not depend on the order). With exclude_self /= 0 the targets are the
+! points themselves, and target p - 1 (0-based) is left out of row p.
 
 ! c = the smallest c in lo..hi with cell_i(c) >= i, or hi + 1 if there is none (binary search).
 subroutine first_cell_from(ncell, cell_i, lo, hi, i, c)
@@ -70,7 +73,7 @@ subroutine cell_window(x, r, axes, origin, cell, dims, lo, hi, empty)
   real(8) :: reach(3), rel(3)
 
   rel = x(axes) - origin
-  reach = r * (1d0 + 1d-9) + 8d0 * spacing(abs(rel) + abs(origin) + r)
+  reach = r * (1d0 + 1d-9) + 8d0 * epsilon(1d0) * (abs(rel) + abs(origin) + r)
   ! clipped in real arithmetic first, so that a far point cannot overflow the integers
   lo = int(max(floor(max((rel - reach) / cell, -1d0)), 0))
   hi = int(min(floor(min((rel + reach) / cell, real(dims, 8))), dims - 1))
@@ -101,24 +104,25 @@ subroutine sort_row(n, a)
   end do
 end subroutine sort_row
 
-! counts(p) = number of targets within radius(p) of x(:, p) (0 where skip(p) /= 0).
-subroutine count_within(m, n, npencil, ncell, x, xs, order, radius, skip, exclude_self, axes, &
-                        origin, cell, dims, pencil_ptr, cell_i, start, counts)
+! counts(p) = number of targets within radius(p) of x(:, p) for the points p - 1 in visit, 0
+! for the others.
+subroutine count_within(m, n, nv, npencil, ncell, x, xs, order, radius, visit, exclude_self, &
+                        axes, origin, cell, dims, pencil_ptr, cell_i, start, counts)
   implicit none
-  integer, intent(in) :: m, n, npencil, ncell, exclude_self
+  integer, intent(in) :: m, n, nv, npencil, ncell, exclude_self
   real(8), intent(in) :: x(3, m), xs(3, n), radius(m), origin(3), cell
-  integer, intent(in) :: order(n), skip(m), axes(3), dims(3), pencil_ptr(npencil + 1)
+  integer, intent(in) :: order(n), visit(nv), axes(3), dims(3), pencil_ptr(npencil + 1)
   integer, intent(in) :: cell_i(ncell), start(ncell + 1)
   integer, intent(inout) :: counts(m)
-  integer :: p, k, j, l, self, found, first, last, lo(3), hi(3)
+  integer :: v, p, k, j, l, self, found, first, last, lo(3), hi(3)
   real(8) :: d(3), r2
   logical :: empty
 
+  counts = 0
   !$omp parallel do schedule(dynamic, 256) &
-  !$omp private(k, j, l, self, found, first, last, lo, hi, d, r2, empty)
-  do p = 1, m
-    counts(p) = 0
-    if (skip(p) /= 0) cycle
+  !$omp private(p, k, j, l, self, found, first, last, lo, hi, d, r2, empty)
+  do v = 1, nv
+    p = visit(v) + 1
     call cell_window(x(:, p), radius(p), axes, origin, cell, dims, lo, hi, empty)
     if (empty) cycle
     r2 = radius(p) * radius(p)
@@ -144,22 +148,24 @@ end subroutine count_within
 
 ! indices(indptr(p) + 1 : indptr(p + 1)) = the targets within radius(p) of x(:, p), in
 ! increasing order; indptr from the counts of count_within on the same arguments.
-subroutine fill_within(m, n, npencil, ncell, nnz, x, xs, order, radius, skip, exclude_self, &
-                       axes, origin, cell, dims, pencil_ptr, cell_i, start, indptr, indices)
+subroutine fill_within(m, n, nv, npencil, ncell, nnz, x, xs, order, radius, visit, &
+                       exclude_self, axes, origin, cell, dims, pencil_ptr, cell_i, start, &
+                       indptr, indices)
   implicit none
-  integer, intent(in) :: m, n, npencil, ncell, nnz, exclude_self
+  integer, intent(in) :: m, n, nv, npencil, ncell, nnz, exclude_self
   real(8), intent(in) :: x(3, m), xs(3, n), radius(m), origin(3), cell
-  integer, intent(in) :: order(n), skip(m), axes(3), dims(3), pencil_ptr(npencil + 1)
+  integer, intent(in) :: order(n), visit(nv), axes(3), dims(3), pencil_ptr(npencil + 1)
   integer, intent(in) :: cell_i(ncell), start(ncell + 1), indptr(m + 1)
   integer, intent(inout) :: indices(nnz)
-  integer :: p, k, j, l, self, next, first, last, lo(3), hi(3)
+  integer :: v, p, k, j, l, self, next, first, last, lo(3), hi(3)
   real(8) :: d(3), r2
   logical :: empty
 
   !$omp parallel do schedule(dynamic, 256) &
-  !$omp private(k, j, l, self, next, first, last, lo, hi, d, r2, empty)
-  do p = 1, m
-    if (skip(p) /= 0 .or. indptr(p + 1) == indptr(p)) cycle
+  !$omp private(p, k, j, l, self, next, first, last, lo, hi, d, r2, empty)
+  do v = 1, nv
+    p = visit(v) + 1
+    if (indptr(p + 1) == indptr(p)) cycle
     call cell_window(x(:, p), radius(p), axes, origin, cell, dims, lo, hi, empty)
     r2 = radius(p) * radius(p)
     self = -1
@@ -188,26 +194,27 @@ end subroutine fill_within
 ! missing(p) = number of targets within radius(p) of point p that are not in its list
 ! (indptr, indices): all targets within radius(p) (through the cell list, which holds only the
 ! targets that count) minus the listed ones within radius(p) that count (target_skip(q) == 0),
-! both with the same arithmetic, so that a pair is judged alike in both counts. 0 where
-! skip(p) /= 0. xt(:, q) are the targets' coordinates by id (xs is xt in cell order).
-subroutine count_missing(m, n, nt, npencil, ncell, nnz, x, xs, order, xt, radius, indptr, &
-                         indices, skip, target_skip, exclude_self, axes, origin, cell, dims, &
+! both with the same arithmetic, so that a pair is judged alike in both counts; for the points
+! p - 1 in visit, 0 for the others. xt(:, q) are the targets' coordinates by id (xs is xt in
+! cell order).
+subroutine count_missing(m, n, nt, nv, npencil, ncell, nnz, x, xs, order, xt, radius, indptr, &
+                         indices, visit, target_skip, exclude_self, axes, origin, cell, dims, &
                          pencil_ptr, cell_i, start, missing)
   implicit none
-  integer, intent(in) :: m, n, nt, npencil, ncell, nnz, exclude_self
+  integer, intent(in) :: m, n, nt, nv, npencil, ncell, nnz, exclude_self
   real(8), intent(in) :: x(3, m), xs(3, n), xt(3, nt), radius(m), origin(3), cell
-  integer, intent(in) :: order(n), indptr(m + 1), indices(nnz), skip(m), target_skip(nt)
+  integer, intent(in) :: order(n), indptr(m + 1), indices(nnz), visit(nv), target_skip(nt)
   integer, intent(in) :: axes(3), dims(3), pencil_ptr(npencil + 1), cell_i(ncell)
   integer, intent(in) :: start(ncell + 1)
   integer, intent(inout) :: missing(m)
-  integer :: p, k, q
+  integer :: v, p, k, q
   real(8) :: d(3), r2
 
-  call count_within(m, n, npencil, ncell, x, xs, order, radius, skip, exclude_self, axes, &
+  call count_within(m, n, nv, npencil, ncell, x, xs, order, radius, visit, exclude_self, axes, &
                     origin, cell, dims, pencil_ptr, cell_i, start, missing)
-  !$omp parallel do schedule(static) private(k, q, d, r2)
-  do p = 1, m
-    if (skip(p) /= 0) cycle
+  !$omp parallel do schedule(static) private(p, k, q, d, r2)
+  do v = 1, nv
+    p = visit(v) + 1
     r2 = radius(p) * radius(p)
     do k = indptr(p) + 1, indptr(p + 1)
       q = indices(k) + 1

@@ -130,9 +130,9 @@ class EpsilonNeighbours:
         keep = np.flatnonzero(intact)
         radius = self.epsilon + self.skin
         if len(keep):
-            self.indptr, self.indices = within_radius(self._cells(x, keep, radius), x,
-                                                      np.full(len(x), radius), ~intact,
-                                                      exclude_self=True)
+            cells = self._cells(x, keep, radius)  # its order: the intact points by cell
+            self.indptr, self.indices = within_radius(cells, x, np.full(len(x), radius),
+                                                      exclude_self=True, visit=cells.order)
         else:
             self.indptr = np.zeros(len(x) + 1, dtype=np.intc)
             self.indices = np.zeros(0, dtype=np.intc)
@@ -151,9 +151,9 @@ class EpsilonNeighbours:
         keep = np.flatnonzero(intact)
         if not len(keep):
             return True
-        failed = ~intact
-        missing = count_missing(self._cells(x, keep, radius), x, x, np.full(len(x), radius),
-                                self.indptr, self.indices, failed, failed, exclude_self=True)
+        cells = self._cells(x, keep, radius)
+        missing = count_missing(cells, x, x, np.full(len(x), radius), self.indptr, self.indices,
+                                cells.order, ~intact, exclude_self=True)
         return not np.any(missing)
 
 

@@ -69,6 +69,15 @@ class CellList:
         self.pencil_ptr = np.searchsorted(pencil, np.arange(dims[1] * dims[2] + 1)).astype(np.intc)
         self.order = (order if ids is None else ids[order]).astype(np.intc)
 
+    def visiting_order(self, x: np.ndarray, ids: np.ndarray) -> np.ndarray:
+        """The points ``ids`` (np.intc) sorted by the cell of ``x[ids]`` in this grid (points
+        outside it go to the nearest cell): the order in which the kernels search them, so
+        that consecutive searches read the same cells."""
+        ijk = np.floor((x[ids][:, self.axes - 1] - self.origin) / self.cell)
+        ijk = np.clip(ijk, 0, self.dims - 1).astype(np.int64)
+        key = ijk[:, 0] + self.dims[0] * (ijk[:, 1] + self.dims[1].astype(np.int64) * ijk[:, 2])
+        return np.ascontiguousarray(ids[np.argsort(key, kind="stable")], dtype=np.intc)
+
     def arguments(self) -> tuple:
         """The cell-list arguments of the kernels, in their order."""
         return (self.axes, self.origin, self.cell, self.dims, self.pencil_ptr, self.cell_i,
@@ -76,36 +85,44 @@ class CellList:
 
 
 def within_radius(cells: CellList, x: np.ndarray, radius: np.ndarray, skip: np.ndarray | None = None,
-                  exclude_self: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                  exclude_self: bool = False, visit: np.ndarray | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
     """CSR ``(indptr, indices)`` (np.intc, rows increasing) of the targets of ``cells`` within
     ``radius (M,)`` of each point ``x (M, 3)``: ``|x_t - x_p|^2 <= radius_p^2`` as cKDTree
     tests it. Rows of ``skip`` points are empty; with ``exclude_self`` (targets = the points)
-    a point is not listed in its own row. Two OpenMP passes: count, then fill and sort."""
+    a point is not listed in its own row. ``visit``: the points not skipped, in the order to
+    search them (default: ``cells.visiting_order``). Two OpenMP passes: count, then fill and
+    sort."""
     m = len(x)
-    if m == 0:
-        return np.zeros(1, dtype=np.intc), np.zeros(0, dtype=np.intc)
-    skip = np.zeros(m, dtype=np.intc) if skip is None else np.ascontiguousarray(skip, dtype=np.intc)
+    if visit is None:
+        ids = np.arange(m, dtype=np.intc) if skip is None else np.flatnonzero(~skip).astype(np.intc)
+        visit = cells.visiting_order(x, ids)
+    if m == 0 or len(visit) == 0:
+        return np.zeros(m + 1, dtype=np.intc), np.zeros(0, dtype=np.intc)
     counts = np.empty(m, dtype=np.intc)
-    _kernels.count_within(x.T, cells.xs.T, cells.order, radius, skip, int(exclude_self),
+    _kernels.count_within(x.T, cells.xs.T, cells.order, radius, visit, int(exclude_self),
                           *cells.arguments(), counts)
     indptr = np.zeros(m + 1, dtype=np.intc)
     np.cumsum(counts, out=indptr[1:])
     indices = np.empty(max(int(indptr[-1]), 1), dtype=np.intc)  # f2py needs a non-empty array
-    _kernels.fill_within(x.T, cells.xs.T, cells.order, radius, skip, int(exclude_self),
+    _kernels.fill_within(x.T, cells.xs.T, cells.order, radius, visit, int(exclude_self),
                          *cells.arguments(), indptr, indices)
     return indptr, indices[:indptr[-1]]
 
 
 def count_missing(cells: CellList, x: np.ndarray, x_targets: np.ndarray, radius: np.ndarray,
-                  indptr: np.ndarray, indices: np.ndarray, skip: np.ndarray,
+                  indptr: np.ndarray, indices: np.ndarray, visit: np.ndarray,
                   target_skip: np.ndarray, exclude_self: bool = False) -> np.ndarray:
     """Number (M,) of the targets in ``cells`` within ``radius`` of each point that its CSR row
-    lacks (``fortran/neighbours.f90``, count_missing); 0 for ``skip`` points. ``x_targets`` are
-    all targets' coordinates by id, ``target_skip`` those not in ``cells``."""
-    missing = np.empty(len(x), dtype=np.intc)
+    lacks (``fortran/neighbours.f90``, count_missing), for the points ``visit`` (np.intc ids, in
+    the order to search them); 0 for the others. ``x_targets`` are all targets' coordinates by
+    id, ``target_skip`` those not in ``cells``."""
+    missing = np.zeros(len(x), dtype=np.intc)
+    if len(visit) == 0:
+        return missing
     indices = indices if len(indices) else np.zeros(1, dtype=np.intc)
     _kernels.count_missing(x.T, cells.xs.T, cells.order, x_targets.T, radius, indptr, indices,
-                           np.ascontiguousarray(skip, dtype=np.intc),
+                           np.ascontiguousarray(visit, dtype=np.intc),
                            np.ascontiguousarray(target_skip, dtype=np.intc), int(exclude_self),
                            *cells.arguments(), missing)
     return missing
@@ -124,8 +141,10 @@ def transposed(indptr: np.ndarray, indices: np.ndarray, n: int
     return node_ptr, entry, entry_row
 
 
-#: Side of the cells as a fraction of the typical search radius (benchmarks/bench_neighbours.py).
-CELL_FRACTION = 0.5
+#: Side of the cells as a fraction of the typical (median) search radius. On the cap (a shell a
+#: few cells thick) 1 beats 0.7, 0.5 and 0.33 for both lists, with 5 or 36 points per
+#: epsilon-ball and 44 nodes per support: a search then visits 9 pencils (benchmarks/RESULTS.md).
+CELL_FRACTION = 1.0
 
 
 class NodalNeighbourhoods:
@@ -189,8 +208,11 @@ class NodalNeighbourhoods:
         if np.all(skip):
             return True
         cells = CellList(x_nodes, CELL_FRACTION * float(np.median(radius[~skip])))
+        visit = self._visit[~skip[self._visit]]  # the build's order: any order gives the counts
+        if len(visit) != np.count_nonzero(~skip):  # a point skipped at the build is needed
+            visit = cells.visiting_order(x_points, np.flatnonzero(~skip).astype(np.intc))
         missing = count_missing(cells, x_points, x_nodes, radius, self.indptr, self.indices,
-                                skip, np.zeros(len(x_nodes), dtype=np.intc))
+                                visit, np.zeros(len(x_nodes), dtype=np.intc))
         return not np.any(missing)
 
     def _set_reference(self, x_nodes, x_points, radius, skip) -> None:
@@ -207,10 +229,13 @@ class NodalNeighbourhoods:
         if np.all(skip) or len(x_nodes) == 0:
             self.indptr = np.zeros(len(x_points) + 1, dtype=np.intc)
             self.indices = np.zeros(0, dtype=np.intc)
+            self._visit = np.zeros(0, dtype=np.intc)
         else:
             cells = CellList(x_nodes, CELL_FRACTION * float(np.median(radius[~skip])))
+            self._visit = cells.visiting_order(x_points, np.flatnonzero(~skip).astype(np.intc))
             with using_threads(self.threads):
-                self.indptr, self.indices = within_radius(cells, x_points, radius, skip)
+                self.indptr, self.indices = within_radius(cells, x_points, radius,
+                                                          visit=self._visit)
         self.node_ptr, self.entry, self.entry_row = transposed(self.indptr, self.indices,
                                                                len(x_nodes))
         self._set_reference(x_nodes, x_points, radius, skip)

@@ -91,6 +91,16 @@ def test_ball_search_equals_kdtree_on_the_cap():
                     kdtree_rows(nodes, points, radius))
 
 
+def test_visiting_order_does_not_change_the_lists():
+    nodes, points, radius = random_cloud(np.random.default_rng(12))
+    cells = CellList(nodes, 0.15)
+    ids = np.arange(len(points), dtype=np.intc)
+    in_cell_order = within_radius(cells, points, radius)
+    for visit in (ids, ids[::-1], np.random.default_rng(13).permutation(ids)):
+        assert_same_csr(within_radius(cells, points, radius, visit=visit), in_cell_order)
+    assert_same_csr(in_cell_order, kdtree_rows(nodes, points, radius))
+
+
 def test_skipped_points_get_empty_rows_and_the_rest_is_unchanged():
     nodes, points, radius = random_cloud(np.random.default_rng(2))
     skip = np.random.default_rng(3).random(len(points)) < 0.3
@@ -133,7 +143,7 @@ def test_kernels_copy_nothing(no_array_copies):
     with no_array_copies():
         indptr, indices = within_radius(cells, points, radius)
         count_missing(cells, points, nodes, radius, indptr, indices,
-                      np.zeros(80, dtype=np.intc), np.zeros(100, dtype=np.intc))
+                      np.arange(80, dtype=np.intc), np.zeros(100, dtype=np.intc))
         transposed(indptr, indices, len(nodes))
 
 
@@ -259,11 +269,12 @@ def test_missing_count_kernel_against_numpy_for_the_epsilon_lists(no_array_copie
     missing = np.empty(300, dtype=np.intc)
     with no_array_copies():
         _kernels.count_missing(x.T, cells.xs.T, cells.order, x.T, np.full(300, 1.3e-3), indptr,
-                               indices, failed, failed, 1, *cells.arguments(), missing)
+                               indices, keep[::-1].astype(np.intc), failed, 1,
+                               *cells.arguments(), missing)
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
     close = (d <= 1.3e-3) & ~np.eye(300, dtype=bool) & (failed[None] == 0) & (failed[:, None] == 0)
     rows = np.repeat(np.arange(300), np.diff(indptr))
     listed = np.zeros((300, 300), dtype=bool)
     listed[rows, indices] = True
-    assert np.array_equal(missing, np.sum(close & ~listed, axis=1))
+    assert np.array_equal(missing, np.sum(close & ~listed, axis=1))  # 0 for the failed points
     assert np.any(missing > 0) and np.any((missing == 0) & (failed == 0))

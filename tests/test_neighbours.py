@@ -110,7 +110,8 @@ def test_skipped_points_are_not_checked_until_needed_again():
 @pytest.mark.parametrize("cell_factor", [0.3, 1.0, 3.7])
 def test_missing_node_kernel_matches_numpy_and_copies_nothing(no_array_copies, cell_factor):
     """count_missing = nodes within radius(p) minus the listed ones there, for stale lists
-    (nodes and points moved after the build), cells smaller or larger than the radii."""
+    (nodes and points moved after the build), cells smaller or larger than the radii; 0 for
+    the points not visited."""
     rng = np.random.default_rng(5)
     x_nodes, x_points = rng.random((300, 3)), rng.random((200, 3))
     nb = NodalNeighbourhoods(skin=0.5)
@@ -124,7 +125,8 @@ def test_missing_node_kernel_matches_numpy_and_copies_nothing(no_array_copies, c
     missing = np.empty(200, dtype=np.intc)
     with no_array_copies():
         _kernels.count_missing(x_points.T, cells.xs.T, cells.order, x_nodes.T, radius, nb.indptr,
-                               nb.indices, skip, np.zeros(300, dtype=np.intc), 0,
+                               nb.indices, np.flatnonzero(skip == 0).astype(np.intc),
+                               np.zeros(300, dtype=np.intc), 0,
                                *cells.arguments(), missing)
     within = exact_neighbours(x_nodes, x_points, radius)
     expected = np.sum(within & ~listed(nb, 200, 300), axis=1)
