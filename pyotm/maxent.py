@@ -68,7 +68,7 @@ def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius) -> tuple[np.n
 
 
 def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=None, lam0=None,
-                    threads=None, strict=True, skip=None) -> ShapeFunctions:
+                    threads=None, strict=True, skip=None, out=None) -> ShapeFunctions:
     """Local max-ent shape functions N_a and gradients grad N_a at ``points``.
 
     N_a(x) = exp(-beta |x - x_a|^2 + lam . (x - x_a)) / Z(x, lam), beta = gamma / h^2, with lam
@@ -95,6 +95,9 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         points that have left the simulation.
     strict : if False, a point where Newton fails (or with fewer than 4 nodes within its support)
         does not raise: its row is all zeros and ``status`` says why (``STATUS_TEXT``).
+    out : optional pair ``(values (nnz,), gradients (nnz, 3))`` of C-contiguous float64 arrays
+        to write the result into (every entry is written), so that a time loop allocates
+        nothing per step; ignored (new arrays are made) if their shapes do not fit the list.
 
     Returns
     -------
@@ -123,8 +126,7 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         if strict:
             _check_neighbour_counts(indptr, support_radius(h, gamma, tol0))
         nnz = len(indices)
-        values = np.empty(nnz)
-        gradients = np.empty((nnz, 3))
+        values, gradients = _outputs(out, nnz)
         iterations = np.zeros(m, dtype=np.intc)
         status = np.zeros(m, dtype=np.intc)
         active = np.ones(m, dtype=np.intc) if skip is None else _skip_mask(skip, m)
@@ -139,6 +141,18 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         raise ValueError(f"point {p} (x = {points[p].tolist()}): {reason}; "
                          f"{failed.size} points failed")
     return ShapeFunctions(indptr, indices, values, gradients, lam, iterations, status)
+
+
+def _outputs(out, nnz):
+    """``out`` if it is a pair of C-contiguous float64 arrays of shapes (nnz,) and (nnz, 3)."""
+    if out is not None:
+        values, gradients = out
+        if (values.shape == (nnz,) and gradients.shape == (nnz, 3)
+                and values.dtype == gradients.dtype == np.float64
+                and values.flags.c_contiguous and gradients.flags.c_contiguous
+                and not np.shares_memory(values, gradients)):
+            return values, gradients
+    return np.empty(nnz), np.empty((nnz, 3))
 
 
 def _check_neighbour_counts(indptr, radius):

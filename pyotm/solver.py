@@ -265,7 +265,8 @@ class Simulation:
                 shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
                                                     tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
                                                     lam0=self._lam, strict=False,
-                                                    skip=self.discarded)
+                                                    skip=self.discarded,
+                                                    out=self._shape_buffers(len(nb.indices)))
             except ValueError as error:
                 raise SimulationError(f"max-ent shape functions failed: {error}",
                                       step=self.step_count, time=self.time) from error
@@ -281,6 +282,20 @@ class Simulation:
                 self._discard(self.discarded | lost, previous_shape)
             self.shape = shape
             self._lam = shape.lam
+
+    def _shape_buffers(self, nnz: int) -> tuple[np.ndarray, np.ndarray]:
+        """Arrays for the next shape functions, reused while the Verlet lists keep their size.
+
+        The values alternate between two buffers, because those of the previous step are still
+        read by :meth:`_discard` after the new ones are computed; the gradients are overwritten
+        in place (nothing reads the previous ones). So ``self.shape`` stays valid until the
+        next update, not beyond: a caller that keeps shape functions across steps copies them.
+        """
+        buffers = getattr(self, "_buffers", None)
+        if buffers is None or len(buffers[2]) != nnz:
+            buffers = (np.empty(nnz), np.empty(nnz), np.empty((nnz, 3)))
+        self._buffers = (buffers[1], buffers[0], buffers[2])
+        return self._buffers[0], self._buffers[2]
 
     # ---------------------------------------------------------------- derived quantities
     def _discard(self, discarded: np.ndarray, shape=None) -> None:

@@ -1,0 +1,79 @@
+"""The solver's persistent shape-function buffers and its bookkeeping kernels (fortran/csr.f90)
+change no result: a run that reuses the buffers equals one that allocates at every step, bit for
+bit; the kinetic energy booked for discarded points, the supports and the unconnected failed
+points equal their numpy definitions."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import reference_erosion as ref
+from pyotm import _kernels
+from pyotm.erosion import discarded_points
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_fracture_solver import split_bar  # noqa: E402
+
+
+def run(sim, steps):
+    energies = []
+    for _ in range(steps):
+        sim.step()
+        energies.append(sim.discarded_kinetic_energy)
+    return energies
+
+
+def test_reused_buffers_give_the_results_of_fresh_arrays():
+    reused, fresh = split_bar(), split_bar()
+    fresh._shape_buffers = lambda nnz: None  # maxent.shape_functions then allocates
+    buffers = []
+    for _ in range(30):
+        reused.step()
+        fresh.step()
+        buffers.append((reused.shape.values.ctypes.data, reused.shape.gradients.ctypes.data))
+        for a, b in ((reused.nodes.x, fresh.nodes.x), (reused.nodes.v, fresh.nodes.v),
+                     (reused.material_points.F, fresh.material_points.F),
+                     (reused.material_points.failed, fresh.material_points.failed),
+                     (reused.discarded, fresh.discarded), (reused.shape.values, fresh.shape.values),
+                     (reused.shape.gradients, fresh.shape.gradients)):
+            assert np.array_equal(a, b)
+        assert reused.discarded_kinetic_energy == fresh.discarded_kinetic_energy
+    assert fresh.discarded_kinetic_energy > 0  # points were discarded while the nodes moved
+    # while the lists keep their size, two value buffers alternate and one gradient buffer stays
+    assert len({v for v, _ in buffers[-6:]}) == 2 and len({g for _, g in buffers[-6:]}) == 1
+
+
+def test_discarded_kinetic_energy_is_the_lumped_nodal_energy(no_array_copies):
+    sim = split_bar()
+    run(sim, 5)
+    shape, v2 = sim.shape, np.sum(sim.nodes.v**2, axis=1)
+    rows = np.flatnonzero(~sim.discarded).astype(np.intc)
+    lumped = np.empty(len(rows))
+    with no_array_copies():
+        _kernels.lumped_speed_squared(shape.indptr, shape.indices, shape.values, v2, rows, lumped)
+    expected = [shape.values[shape.indptr[p]:shape.indptr[p + 1]]
+                @ v2[shape.indices[shape.indptr[p]:shape.indptr[p + 1]]] for p in rows]
+    np.testing.assert_allclose(lumped, expected, rtol=1e-14, atol=0)
+    sim.discarded_kinetic_energy = 0.0
+    newly = sim.discarded.copy()
+    newly[rows[:3]] = True
+    sim.material_points.failed[rows[:3]] = True
+    sim._discard(newly)
+    assert sim.discarded_kinetic_energy == np.float64(0.5) * np.dot(sim.material_points.mass[rows[:3]], lumped[:3])
+
+
+def test_supports_and_unconnected_points_equal_their_definitions(no_array_copies):
+    sim = split_bar()
+    run(sim, 10)
+    with no_array_copies():
+        indptr, indices = sim.support()
+        discarded = discarded_points(indptr, indices, sim.material_points.failed)
+    shape = sim.shape
+    for p in range(len(sim.material_points)):
+        row = slice(shape.indptr[p], shape.indptr[p + 1])
+        assert np.array_equal(indices[indptr[p]:indptr[p + 1]],
+                              shape.indices[row][shape.values[row] != 0])
+    failed = sim.material_points.failed
+    assert np.array_equal(discarded, ref.discarded_points(indptr, indices, failed))
+    assert np.any(discarded) and np.any(failed & ~discarded)
