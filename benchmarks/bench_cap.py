@@ -5,8 +5,9 @@ fragments fly apart and points fail at every step) and leaves its checkpoint in 
 ``time`` restores that checkpoint ``--repeat`` times in fresh simulations, does one warm-up step
 (the first build of the epsilon-lists) and times ``--steps`` steps; it prints material-point
 steps per second (material points x steps / wall time) for each repeat, the phase split, the
-peak resident memory of the process and a digest of the final state (so that two versions of
-the code can be checked to produce the same steps). ``compare`` runs ``time`` under several
+peak resident memory of the process, a digest of the state after the timed steps (so that two
+versions of the code can be checked to produce the same steps) and the memory a step allocates
+at once beyond what it keeps (tracemalloc, over ``--trace-steps`` further steps). ``compare`` runs ``time`` under several
 Python interpreters (e.g. the venvs of two commits) in interleaved subprocesses, A B A B ..., so
 that on a shared machine both see the same load, and prints one table.
 
@@ -52,6 +53,24 @@ def _digest(sim) -> str:
     return h.hexdigest()[:12]
 
 
+def _transient_memory(sim, steps: int) -> float | None:
+    """Largest excess [MB] of the memory traced by tracemalloc (numpy arrays included) over
+    its level at the start of a step, in ``steps`` further steps (after the timed ones, as
+    tracing slows the steps down): what a step allocates at once beyond what it keeps."""
+    if not steps:
+        return None
+    import tracemalloc
+    tracemalloc.start()
+    excess = 0
+    for _ in range(steps):
+        tracemalloc.reset_peak()
+        start = tracemalloc.get_traced_memory()[0]
+        sim.step()
+        excess = max(excess, tracemalloc.get_traced_memory()[1] - start)
+    tracemalloc.stop()
+    return excess / 2**20
+
+
 def time_steps(args) -> list[dict]:
     from pyotm import config as configuration
     from pyotm.cases import cap_problem
@@ -87,6 +106,7 @@ def time_steps(args) -> list[dict]:
             "digest": _digest(sim),
             "energies_J": [sim.internal_work, sim.eroded_energy, sim.discarded_kinetic_energy],
         })
+        results[-1]["step_transient_mb"] = _transient_memory(sim, args.trace_steps)
         print(json.dumps(results[-1]), flush=True)
     return results
 
@@ -102,7 +122,8 @@ def _summary(label: str, runs: list[dict]) -> str:
             f"{statistics.median(rates):.3g} MP-steps/s (min {min(rates):.3g}, max "
             f"{max(rates):.3g}, {len(runs)} runs); median phase s: {split}; "
             f"nodal builds/checks {r0['nodal_builds_checks']}, eps builds/checks "
-            f"{r0['eps_builds_checks']}; peak RSS {max(r['peak_rss_mb'] for r in runs):.0f} MB; "
+            f"{r0['eps_builds_checks']}; peak RSS {max(r['peak_rss_mb'] for r in runs):.0f} MB, "
+            f"step transient {r0.get('step_transient_mb') or 0:.0f} MB; "
             f"digests {sorted({r['digest'] for r in runs})}")
 
 
@@ -111,7 +132,7 @@ def compare(args) -> None:
     for _ in range(args.repeat):
         for py in args.python:  # interleaved: each interpreter sees the same load on average
             command = [py, __file__, "time", "--dir", args.dir, "--steps", str(args.steps),
-                       "--repeat", "1"] + ([] if args.threads is None else ["--threads", str(args.threads)])
+                       "--repeat", "1", "--trace-steps", str(args.trace_steps)] + ([] if args.threads is None else ["--threads", str(args.threads)])
             lines = subprocess.run(command, check=True, capture_output=True, text=True,
                                    env={**os.environ, "PYTHONWARNINGS": "ignore"}).stdout
             runs[py].append(json.loads([ln for ln in lines.splitlines() if ln.startswith("{")][-1]))
@@ -129,6 +150,8 @@ def main():
     for name, q in (("time", sub.add_parser("time")), ("compare", sub.add_parser("compare"))):
         q.add_argument("--steps", type=int, default=40)
         q.add_argument("--repeat", type=int, default=3)
+        q.add_argument("--trace-steps", type=int, default=2,
+                       help="steps traced by tracemalloc after the timed ones (0: none)")
         if name == "compare":
             q.add_argument("--python", action="append", required=True)
     for q in sub.choices.values():

@@ -12,8 +12,9 @@ Fortran kernel too); the epsilon-lists (eps = 1.2 x the point spacing x ``--eps-
 0.3 eps) are built (old: ``query_pairs`` and a COO -> CSR conversion) and checked at
 eps + skin/2 (old: ``count_neighbors`` against the listed count). The lists are compared.
 
-    python benchmarks/bench_neighbours.py [--cells 26] [--checkpoint DIR/checkpoint.npz]
-                                          [--eps-scale 1 2.2] [--repeat 5]
+    python benchmarks/bench_neighbours.py [--cells 26] [--cap fine] [--eps-scale 1 2.2]
+                                          [--checkpoint DIR/checkpoint.npz] [--repeat 5]
+(``--cells 0``: no block; ``--cap``: cap meshes at rest, ``pyotm.cases.spherical_cap`` presets.)
 """
 
 import argparse
@@ -90,9 +91,20 @@ def fmt(t):
 
 def point_sets(args):
     h = 1e-3
-    nodes, points = kuhn_lattice(args.cells, h)
-    yield (f"Kuhn block {args.cells}^3", nodes, points, np.full(len(points), h),
-           np.zeros(len(points), dtype=bool), np.ones(len(points), dtype=bool), h)
+    nodes, points = kuhn_lattice(max(args.cells, 1), h)
+    if args.cells:
+        from pyotm.cases.cap_problem import material_point_spacing
+        yield (f"Kuhn block {args.cells}^3", nodes, points, np.full(len(points), h),
+               np.zeros(len(points), dtype=bool), np.ones(len(points), dtype=bool),
+               material_point_spacing(points))
+    for resolution in args.cap:
+        from pyotm.cases.cap_problem import material_point_spacing
+        from pyotm.cases.spherical_cap import CapGeometry
+        d = CapGeometry().build(resolution, density=8000.0)
+        mp = d.material_points
+        yield (f"cap {resolution} at rest", d.nodes.x, mp.x, mp.spacing,
+               np.zeros(len(mp), dtype=bool), np.ones(len(mp), dtype=bool),
+               material_point_spacing(mp.x))
     if args.checkpoint:
         from pyotm.cases.cap_problem import material_point_spacing
         from pyotm.output.checkpoint import load_checkpoint
@@ -105,6 +117,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cells", type=int, default=26)
     parser.add_argument("--checkpoint", default=None)
+    parser.add_argument("--cap", nargs="*", default=[], help="cap meshes at rest, e.g. fine")
     parser.add_argument("--eps-scale", type=float, nargs="+", default=[1.0])
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])
