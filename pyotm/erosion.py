@@ -80,7 +80,7 @@ class EpsilonNeighbours:
     The list holds every pair of intact points closer than ``epsilon + skin`` at the positions
     of its last build, found through a cell list of the intact points in two OpenMP passes of
     ``fortran/neighbours.f90`` (count, then fill) straight into CSR, rows in increasing order:
-    the pairs of a cKDTree ``query_pairs`` (tests/test_erosion.py). A pair's distance has
+    the pairs of a cKDTree ``query_pairs`` (tests/test_cell_lists.py). A pair's distance has
     changed since then by at most ``2 max_p |u_p - u_mean|`` (``u_mean`` the mean displacement
     of the points that count, so a body in flight costs nothing); while that is within the skin,
     no neighbour can be missing. When it is not, the list is checked exactly: through a new

@@ -2,9 +2,9 @@
 
 A material point's list holds every node within ``support + skin`` of it, in increasing node
 order, found through a cell list of the nodes by two OpenMP passes of ``fortran/neighbours.f90``
-(count, then fill) straight into CSR; they are the sets a cKDTree range search would give
-(tests/test_neighbours.py). The lists stay valid while no node has moved relative to a material point by more
-than the skin allows since the last build: a node that was farther than ``support + skin`` can
+(count, then fill) straight into CSR: the sets a cKDTree range search gives
+(tests/test_cell_lists.py). The lists stay valid while no node has moved relative to a
+material point by more than the skin allows since the last build: a node that was farther than ``support + skin`` can
 have come within ``support`` only if ``|u_a - u_p| > skin``, and
 ``|u_a - u_p| <= max_a |u_a - u_mean| + |u_p - u_mean|`` for any common translation ``u_mean``
 (the mean nodal displacement, so that a body in flight does not trigger rebuilds). Only when
