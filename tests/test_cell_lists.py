@@ -150,11 +150,22 @@ def test_kernels_copy_nothing(no_array_copies):
 def test_lists_do_not_depend_on_the_thread_count():
     nodes, points, spacing = cap_points()
     radius = maxent.support_radius(spacing) * 1.3
+    eps = 1.2 * float(np.median(spacing))
+    intact = np.random.default_rng(14).random(len(points)) > 0.1
     results = []
     for threads in (1, 2, 3):
         with using_threads(threads):
             csr = maxent.ball_neighbours(nodes, points, radius)
-            results.append(csr + transposed(*csr, len(nodes)))
+            keep = np.flatnonzero(intact).astype(np.intc)
+            stretched = np.ascontiguousarray(points * [1.0, 1.02, 1.0])  # the list goes stale
+            stale = EpsilonNeighbours(eps, 0.1 * eps).update(points, intact)
+            missing = count_missing(CellList(stretched[keep], eps, ids=keep), stretched,
+                                    stretched, np.full(len(points), eps), *stale, keep, ~intact,
+                                    exclude_self=True)
+            results.append(csr + transposed(*csr, len(nodes))
+                           + EpsilonNeighbours(eps, 0.3 * eps).update(points, intact)
+                           + (missing,))
+    assert np.any(results[0][-1] > 0)
     for other in results[1:]:
         for a, b in zip(results[0], other):
             assert np.array_equal(a, b)
