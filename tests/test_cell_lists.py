@@ -157,10 +157,10 @@ def test_lists_do_not_depend_on_the_thread_count():
         with using_threads(threads):
             csr = maxent.ball_neighbours(nodes, points, radius)
             keep = np.flatnonzero(intact).astype(np.intc)
-            stretched = np.ascontiguousarray(points * [1.0, 1.02, 1.0])  # the list goes stale
+            squeezed = np.ascontiguousarray(points * [1.0, 0.85, 1.0])  # pairs come closer
             stale = EpsilonNeighbours(eps, 0.1 * eps).update(points, intact)
-            missing = count_missing(CellList(stretched[keep], eps, ids=keep), stretched,
-                                    stretched, np.full(len(points), eps), *stale, keep, ~intact,
+            missing = count_missing(CellList(squeezed[keep], eps, ids=keep), squeezed,
+                                    squeezed, np.full(len(points), eps), *stale, keep, ~intact,
                                     exclude_self=True)
             results.append(csr + transposed(*csr, len(nodes))
                            + EpsilonNeighbours(eps, 0.3 * eps).update(points, intact)
