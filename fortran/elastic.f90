@@ -1,15 +1,18 @@
 ! Compressible Neo-Hookean hyperelasticity, the elastic reference material of the solver tests:
 !   W = mu/2 (tr C - 3) - mu ln J + lambda/2 (ln J)^2          (per unit reference volume)
 !   sigma = (mu (B - I) + lambda ln J I) / J                    (Cauchy)
-subroutine neo_hookean(m, mu, lambda, f, stress, energy_density)
+! Points with skip(p) /= 0 (failed points) are left untouched.
+subroutine neo_hookean(m, mu, lambda, f, skip, stress, energy_density)
   implicit none
   integer, intent(in) :: m
+  integer, intent(in) :: skip(m)
   real(8), intent(in) :: mu, lambda, f(3, 3, m)
   real(8), intent(inout) :: stress(3, 3, m), energy_density(m)
   integer :: p, i
   real(8) :: fp(3, 3), b(3, 3), det, logj
   !$omp parallel do private(p, i, fp, b, det, logj) schedule(static)
   do p = 1, m
+    if (skip(p) /= 0) cycle
     fp = transpose(f(:, :, p))
     call tensor_det3(fp, det)
     if (det <= 0d0) then

@@ -6,12 +6,15 @@
 ! (pyotm/material/steel.py) builds par(:) and owns the argument documentation.
 !
 ! par = [rho0, mu0, K0 = rho0 c0^2, s, Gamma0, c_v, sigma_y, sigma_0, n, m1, m2, eps0_p,
-!        epsdot0_p, epsdot_t, T0, T_m, l, beta, w_compression, w_plastic, eta_lim]
-subroutine viscoplastic_update(m, par, dt, f, fp, eps_p, temp, wp, rate, c_wave, iters, &
+!        epsdot0_p, epsdot_t, T0, T_m, l, beta, w_compression, w_stored, eta_lim,
+!        w_dissipation, legacy_volumetric]  (the last four choose W, docs/eigenerosion.md)
+! Points with skip(p) /= 0 (failed points) are left untouched: state, stress and energy.
+subroutine viscoplastic_update(m, par, dt, f, skip, fp, eps_p, temp, wp, rate, c_wave, iters, &
                                stress, energy)
   implicit none
   integer, intent(in) :: m
-  real(8), intent(in) :: par(21), dt, f(3, 3, m)
+  integer, intent(in) :: skip(m)
+  real(8), intent(in) :: par(23), dt, f(3, 3, m)
   real(8), intent(inout) :: fp(3, 3, m), eps_p(m), temp(m), wp(m), rate(m), c_wave(m), iters(m)
   real(8), intent(inout) :: stress(3, 3, m), energy(m)
   real(8) :: kin(2), fpp(3, 3), sig(3, 3)
@@ -21,6 +24,7 @@ subroutine viscoplastic_update(m, par, dt, f, fp, eps_p, temp, wp, rate, c_wave,
   if (dt > 0d0) kin = [log(par(13) * dt), log(par(14) * dt)]
   !$omp parallel do private(p, fpp, sig) schedule(dynamic, 256) if(m > 256)
   do p = 1, m
+    if (skip(p) /= 0) cycle
     fpp = transpose(fp(:, :, p))
     call material_point(par, kin, dt, transpose(f(:, :, p)), fpp, eps_p(p), temp(p), wp(p), &
                         rate(p), c_wave(p), iters(p), sig, energy(p))
@@ -33,11 +37,12 @@ contains
 
   ! One material point: isothermal mechanical step at T_n, then the adiabatic heating (13).
   subroutine material_point(par, kin, dt, f, fp, eps_p, temp, wp, rate, c_wave, iters, sig, w)
-    real(8), intent(in) :: par(21), kin(2), dt, f(3, 3)
+    real(8), intent(in) :: par(23), kin(2), dt, f(3, 3)
     real(8), intent(inout) :: fp(3, 3), eps_p, temp, wp
     real(8), intent(out) :: rate, c_wave, iters, sig(3, 3), w
     real(8) :: fpinv(3, 3), fe(3, 3), ce(3, 3), v(3, 3), a(3, 3), c(3), e(3), edev(3), tau(3)
     real(8) :: detfp, jac, soft, mu, yld, eta, pc, dpc, u, p, sig_tr, h_n, s_exc, delta, k, dwp
+    real(8) :: a_th
     integer :: i, j, it
     call tensor_det3(f, jac)
     if (.not. (jac > 0d0)) then          ! inverted (or NaN) deformation: signal it, keep state
@@ -63,7 +68,8 @@ contains
     ! Mie-Gruneisen pressure, energy term e = c_v (T - T0)
     eta = 1d0 - jac
     call cold_pressure(eta, par(3), par(4), par(5), par(21), par(19) > 0d0, pc, dpc, u)
-    p = pc + par(5) * par(1) * par(6) * (temp - par(15))
+    a_th = par(5) * par(1) * par(6) * (temp - par(15))    ! thermal pressure Gamma0 rho0 c_v (T - T0)
+    p = pc + a_th
     ! plastic-strain increment from the scalar variational equation, eqs. (10)-(11)
     sig_tr = mu * sqrt(6d0 * (edev(1)**2 + edev(2)**2 + edev(3)**2))
     h_n = 0d0
@@ -92,22 +98,16 @@ contains
         sig(j, i) = sig(i, j)
       end do
     end do
-    ! staggered thermal step, eq. (13): plastic work per unit reference volume
+    ! plastic work per unit reference volume; W of eq. (3) at T_n, before the thermal step
     dwp = (sig_tr - 3d0 * mu * delta) * delta
     wp = wp + dwp
+    w = energy_density(par, mu, edev, eta, u, p, a_th, wp, delta, kin)
+    ! staggered thermal step, eq. (13)
     eps_p = eps_p + delta
     temp = temp + par(18) * dwp / (par(1) * par(6))
     rate = 0d0
     if (dt > 0d0) rate = delta / dt
     iters = dble(it)
-    ! energy density W: deviatoric + volumetric (tension always, compression if w_compression)
-    ! + stored cold work w_plastic * W^p
-    w = mu * (edev(1)**2 + edev(2)**2 + edev(3)**2) + par(20) * wp
-    if (eta < 0d0) then
-      w = w + u
-    else
-      w = w + par(19) * u
-    end if
     c_wave = sqrt(max(jac**2 * dpc + 4d0 * mu / 3d0, 0d0) / par(1))
   end subroutine material_point
 
@@ -228,7 +228,7 @@ contains
 
   ! sigma_0 phi = flow stress above sigma_c, inverse of eq. (10a) below the transition rate and of
   ! the continuous form of (10b) above it; y = ln(delta), kin = ln(epsdot0 dt), ln(epsdot_t dt).
-  subroutine overstress(y, kin, m1, m2, phi, dphi)
+  pure subroutine overstress(y, kin, m1, m2, phi, dphi)
     real(8), intent(in) :: y, kin(2), m1, m2
     real(8), intent(out) :: phi, dphi
     if (y <= kin(2)) then
@@ -239,6 +239,51 @@ contains
       dphi = phi / m2
     end if
   end subroutine overstress
+
+  ! W of eq. (3) per unit reference volume (docs/eigenerosion.md, "The energy density W"):
+  !   thermo-elastic free energy relative to the stress-free state at T_n,
+  !     mu |dev Ee|^2 + W_vol,  W_vol = p^2 / (2 K0) under tensile mean stress (p < 0), else 0
+  !     (w_compression: the Mie-Gruneisen cold energy U_c(eta) + a eta + a^2 / (2 K0) in
+  !     compression too, a = Gamma0 rho0 c_v (T - T0): the free energy, zero where p = 0);
+  !   + w_stored W^p (stored energy of cold work, (1 - beta) W^p by Taylor-Quinney);
+  !   + w_dissipation Delta t psi*(delta / Delta t), the step's viscous dissipation.
+  ! legacy_volumetric: the volumetric energy of the total J instead (U(J) for J > 1, the rule
+  ! that counted thermal expansion as elastic energy), kept for comparison.
+  pure real(8) function energy_density(par, mu, edev, eta, u, p, a_th, wp, delta, kin) result(w)
+    real(8), intent(in) :: par(23), mu, edev(3), eta, u, p, a_th, wp, delta, kin(2)
+    w = mu * (edev(1)**2 + edev(2)**2 + edev(3)**2)
+    if (par(23) > 0d0) then
+      if (eta < 0d0) then
+        w = w + u
+      else
+        w = w + par(19) * u
+      end if
+    else if (p < 0d0 .or. eta < 0d0) then       ! tension branch: p = K0 eta + a exactly
+      if (p < 0d0 .or. par(19) > 0d0) w = w + 0.5d0 * p * p / par(3)
+    else if (par(19) > 0d0) then
+      w = w + u + a_th * eta + 0.5d0 * a_th * a_th / par(3)
+    end if
+    w = w + par(20) * wp
+    if (par(22) > 0d0 .and. delta > 0d0) w = w + step_dissipation(delta, kin, par(8), par(10), &
+                                                                   par(11))
+  end function energy_density
+
+  ! Delta t psi*(delta / Delta t) = int_0^delta sigma_0 phi(d / Delta t) dd: the viscous
+  ! dissipation of a plastic-strain increment delta over the step, phi of eq. (10a)/(10b)
+  ! (subroutine overstress); kin = ln(epsdot0 dt), ln(epsdot_t dt).
+  pure real(8) function step_dissipation(delta, kin, sig0, m1, m2) result(d)
+    real(8), intent(in) :: delta, kin(2), sig0, m1, m2
+    real(8) :: y, phi, dphi, delta_t, phi_t
+    y = log(delta)
+    call overstress(y, kin, m1, m2, phi, dphi)
+    if (y <= kin(2)) then
+      d = sig0 * delta * phi * m1 / (m1 + 1d0)
+    else
+      delta_t = exp(kin(2))
+      phi_t = exp((kin(2) - kin(1)) / m1)
+      d = sig0 * (delta_t * phi_t * m1 / (m1 + 1d0) + m2 / (m2 + 1d0) * (delta * phi - delta_t * phi_t))
+    end if
+  end function step_dissipation
 
   pure real(8) function ieee_nan()
     use, intrinsic :: ieee_arithmetic, only: ieee_value, ieee_quiet_nan

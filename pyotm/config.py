@@ -14,7 +14,7 @@ import json
 import tomllib
 from pathlib import Path
 
-from .erosion import C_3D
+from .erosion import C_UNIFORM_STRAIN, EPSILON_RULES
 from .errors import UserError
 
 DEFAULTS: dict[str, dict] = {
@@ -24,7 +24,8 @@ DEFAULTS: dict[str, dict] = {
                  "surface": "mid"},
     "material": {},
     "drive": {"mode": "calibrated", "surface": "exposed"},
-    "erosion": {"enabled": True, "C": C_3D, "epsilon_over_spacing": 1.2},
+    "erosion": {"enabled": True, "C": C_UNIFORM_STRAIN, "epsilon_rule": "geometric-mean",
+                "epsilon_over_spacing": 1.2, "macroscopic_length_m": None},
     "solver": {"gamma": 1.8, "tol0": 1e-6, "cfl": 0.3, "skin": 0.15},
     "run": {"t_end_s": 40e-6, "frames": 20, "checkpoint_interval_s": 120.0, "threads": None},
 }
@@ -33,7 +34,7 @@ DEFAULTS: dict[str, dict] = {
 FREE_SECTIONS = ("material", "drive")
 
 _TYPES = {bool: (bool,), int: (int,), float: (int, float), str: (str,)}
-_SCHEMA_TYPES = {"spacing_m": float, "layers": int, "threads": int}
+_SCHEMA_TYPES = {"spacing_m": float, "layers": int, "threads": int, "macroscopic_length_m": float}
 
 
 def defaults() -> dict:
@@ -97,6 +98,8 @@ def validate(config: dict) -> dict:
         need("geometry", key, lambda v: v > 0, "> 0 m")
     need("erosion", "C", lambda v: v > 0, "> 0")
     need("erosion", "epsilon_over_spacing", lambda v: v > 0, "> 0")
+    need("erosion", "epsilon_rule", lambda v: v in EPSILON_RULES, f"one of {', '.join(EPSILON_RULES)}")
+    need("erosion", "macroscopic_length_m", lambda v: v > 0, "> 0 m")
     need("solver", "gamma", lambda v: v > 0, "> 0")
     need("solver", "tol0", lambda v: 0 < v < 1, "in (0, 1)")
     need("solver", "cfl", lambda v: 0 < v <= 1, "in (0, 1]")

@@ -35,6 +35,33 @@ C_3D = 64.0 * (1.0 - 0.3) / (3.0 * (5.0 - 8.0 * 0.3))
 #: The same argument in 2-D (plane strain, per unit thickness): pi eps^2 W / (2 eps).
 C_2D = math.pi / 2.0
 
+#: Measured uniform (pre-necking) strain of the cap's fragments: equibiaxial log strain 0.38,
+#: through-thickness -0.76 (Campbell et al. 2007, as quoted by the paper, §4), at the shell's
+#: stretching rate, ~1e4 1/s (1.8 km/s over the 200 mm radius of curvature).
+UNIFORM_STRAIN_AT_FAILURE = 0.38
+UNIFORM_STRAIN_RATE = 1e4
+#: epsilon of the ball rule (``epsilon_geometric_mean``) at the discretisation of the paper's
+#: own simulation, the one its uniform strain was compared with: the cap's `paper` preset,
+#: material-point spacing 0.2986 mm (docs/eigenerosion.md), thickness 3 mm.
+REFERENCE_EPSILON = math.sqrt(0.2986e-3 * 3e-3)
+#: C of eq. (3) for 304L, fixed once by the uniform strain: an equibiaxial membrane of 304L at
+#: UNIFORM_STRAIN_RATE reaches G_c / (C REFERENCE_EPSILON) at UNIFORM_STRAIN_AT_FAILURE, with W
+#: the incremental free energy (`pyotm.material.membrane`; W = 62.14 MJ/m^3 there, G_c = 28 kN/m).
+#: Tested in tests/test_fracture_criterion.py. The same C serves every resolution.
+C_UNIFORM_STRAIN = 0.476
+
+
+def epsilon_geometric_mean(spacing: float, length: float) -> float:
+    """Ball radius ``eps = sqrt(s L)`` [m]: the geometric mean of the material-point spacing
+    ``s`` (the discretisation size) and the body's macroscopic size ``L`` (for a shell, its
+    thickness). It lies between the two, as the paper asks (§2, after eq. 5), and shrinks as
+    ``h^(1/2)``, less rapidly than h, so the number of points per ball grows as ``(L/s)^(3/2)``.
+    """
+    return math.sqrt(_positive("spacing", spacing) * _positive("length", length))
+
+#: rules for epsilon: "geometric-mean" (default), "spacing" (epsilon_over_spacing x the spacing)
+EPSILON_RULES = ("geometric-mean", "spacing")
+
 
 def _positive(name: str, value) -> float:
     value = float(value)
@@ -229,17 +256,13 @@ class Eigenerosion:
                                    self.epsilon, threads)
 
     def update(self, material_points, threads: int | None = None) -> np.ndarray:
-        """Fail every intact point with G >= G_c (eq. 5), all evaluated on the same state.
-
-        Sets ``material_points.failed`` and returns the indices of the newly failed points
-        (sorted). The rates are kept in ``last_energy_release_rate``.
-        """
+        """Indices (sorted) of the intact points with G >= G_c (eq. 5), all evaluated on the
+        same state; the caller fails them (``Simulation.fail``). The rates are kept in
+        ``last_energy_release_rate``."""
         mp = material_points
         g = self.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed, threads)
-        newly = np.flatnonzero(~mp.failed & (g >= self.critical_energy_release_rate))
-        mp.failed[newly] = True
         self.last_energy_release_rate = g
-        return newly
+        return np.flatnonzero(~mp.failed & (g >= self.critical_energy_release_rate))
 
 
 def discarded_points(indptr, indices, failed, previously_discarded=None) -> np.ndarray:

@@ -99,7 +99,8 @@ class Simulation:
         self.update_neighbourhoods()
         self.update_shape_functions()
         with using_threads(threads):
-            self.material.update(mp.F, mp.F, 0.0, mp.internal, mp.stress, mp.energy_density)
+            self.material.update(mp.F, mp.F, 0.0, mp.internal, mp.stress, mp.energy_density,
+                                 skip=mp.failed)
 
     # ---------------------------------------------------------------- Algorithm 1
     def step(self, dt: float | None = None) -> float:
@@ -195,14 +196,14 @@ class Simulation:
                                       step=self.step_count, time=self.time, point=p)
 
     def constitutive_update(self, dt: float) -> None:
-        """Line 6: stress, internal state and energy density at the new deformation; the work
-        done on the material, ``internal_work``, by the trapezoidal rule on ``P : dF``."""
+        """Line 6: stress, internal state and energy density at the new deformation of the intact
+        points (failed points keep zero stress and W, see :meth:`fail`); the work done on the
+        material, ``internal_work``, by the trapezoidal rule on ``P : dF``."""
         with self._timed("constitutive"):
             mp = self.material_points
             self._stress_old[...] = mp.stress
-            self.material.update(self._F_old, mp.F, dt, mp.internal, mp.stress, mp.energy_density)
-            mp.stress[mp.failed] = 0.0
-            mp.energy_density[mp.failed] = 0.0
+            self.material.update(self._F_old, mp.F, dt, mp.internal, mp.stress, mp.energy_density,
+                                 skip=mp.failed)
             assembly.stress_work_increment(self._F_old, mp.F, self._stress_old, mp.stress,
                                            self._work_increment)
             self.internal_work += float(np.dot(mp.volume0, self._work_increment))
@@ -213,19 +214,27 @@ class Simulation:
                                       step=self.step_count, time=self.time, point=p)
 
     def erode(self) -> None:
-        """Lines 7-8: energy-release rates, eq. (3); fail points with ``G_p >= G_c``, eq. (5).
-
-        A failed point's stress and energy density are zeroed; the energy it held is booked in
-        ``eroded_energy``. Failed points connected to no live node become ``discarded``.
-        """
+        """Lines 7-8: energy-release rates, eq. (3); the points with ``G_p >= G_c``, eq. (5),
+        fail (:meth:`fail`)."""
         if self.problem.erosion is None:
             return
         with self._timed("erosion"):
-            mp = self.material_points
-            newly = self.problem.erosion.update(mp, threads=self.threads)
-            self.eroded_energy += float(np.sum(mp.volume0[newly] * mp.energy_density[newly]))
-            mp.stress[newly] = 0.0
-            mp.energy_density[newly] = 0.0
+            self.fail(self.problem.erosion.update(self.material_points, threads=self.threads))
+
+    def fail(self, newly: np.ndarray) -> None:
+        """Every consequence of the failure of the points ``newly`` (indices), in one place:
+        they are marked failed, their stress and W become zero (they bear no load and the
+        constitutive update skips them from now on), the energy they held, ``V0 W``, is booked
+        in ``eroded_energy``, and the failed points left connected to no live node are
+        discarded (their mass leaves the nodes)."""
+        mp = self.material_points
+        newly = np.asarray(newly, dtype=np.intp)
+        newly = newly[~mp.failed[newly]] if len(newly) else newly
+        mp.failed[newly] = True
+        self.eroded_energy += float(np.sum(mp.volume0[newly] * mp.energy_density[newly]))
+        mp.stress[newly] = 0.0
+        mp.energy_density[newly] = 0.0
+        if len(newly):
             indptr, indices = self.support()
             self._discard(discarded_points(indptr, indices, mp.failed, self.discarded))
 

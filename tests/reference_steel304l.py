@@ -7,7 +7,7 @@ kernel's Jacobi rotations; the two must agree to round-off (tests/test_steel304l
 import numpy as np
 
 (RHO0, MU0, BULK, S, GAMMA0, CV, SIGMA_Y, SIGMA_0, N, M1, M2, EPS0, EPSDOT0, EPSDOT_T, T0, TM, L,
- BETA, W_COMPRESSION, W_PLASTIC, ETA_LIM) = range(21)
+ BETA, W_COMPRESSION, W_PLASTIC, ETA_LIM, W_DISSIPATION, LEGACY) = range(23)
 
 
 def det3(a):
@@ -95,6 +95,24 @@ def plastic_increment(s_exc, mu, yld, eps_n, h_n, kin, guess, par, tol=1e-9, max
     return np.exp(y), iters
 
 
+def step_dissipation(delta, dt, par):
+    """int_0^delta sigma_0 phi(d / dt) dd by adaptive quadrature of the overstress, split at the
+    transition increment epsdot_t dt (0 where delta = 0)."""
+    from scipy.integrate import quad
+    kin = np.log(np.array([par[EPSDOT0], par[EPSDOT_T]]) * dt)
+
+    def phi(d):
+        return overstress(np.log(np.array([d])), kin, par)[0][0]
+
+    d = np.zeros(len(delta))
+    d_t = par[EPSDOT_T] * dt
+    for i in np.flatnonzero(delta > 0):
+        pieces = [(0.0, min(delta[i], d_t))] + ([(d_t, delta[i])] if delta[i] > d_t else [])
+        d[i] = par[SIGMA_0] * sum(quad(phi, a, b, epsabs=0, epsrel=1e-13, limit=200)[0]
+                                  for a, b in pieces)
+    return d
+
+
 def update(par, dt, F, state):
     """One step of all points from ``state`` (the dict of Steel304L.initial_state) to ``F``:
     returns (new state dict, Cauchy stress (M,3,3), W (M,))."""
@@ -128,7 +146,8 @@ def update(par, dt, F, state):
     yld = np.where(soft > 0, par[SIGMA_Y] * soft ** par[L], 0.0)
     eta = 1 - jac
     pc, dpc, u = cold_pressure(eta, par)
-    p = pc + par[GAMMA0] * par[RHO0] * par[CV] * (temp - par[T0])
+    a_th = par[GAMMA0] * par[RHO0] * par[CV] * (temp - par[T0])
+    p = pc + a_th
     sig_tr = mu * np.sqrt(6 * np.sum(edev**2, axis=1))
     h_n = np.where(eps_p > 0, (np.maximum(eps_p, 1e-300) / par[EPS0]) ** (1 / par[N]), 0.0)
     s_exc = sig_tr - yld * (1 + h_n)
@@ -150,8 +169,15 @@ def update(par, dt, F, state):
     sigma = np.einsum("mik,mjk,mk->mij", a, a, tau / c) / jac[:, None, None]
     dwp = (sig_tr - 3 * mu * delta) * delta
     wp_new = wp + dwp
-    w = mu * np.sum(edev**2, axis=1) + par[W_PLASTIC] * wp_new \
-        + np.where(eta < 0, u, par[W_COMPRESSION] * u)
+    w = mu * np.sum(edev**2, axis=1) + par[W_PLASTIC] * wp_new
+    if par[LEGACY]:
+        w += np.where(eta < 0, u, par[W_COMPRESSION] * u)
+    elif par[W_COMPRESSION]:   # the free energy relative to the stress-free state at T
+        w += np.where(eta < 0, 0.5 * p**2 / par[BULK], u + a_th * eta + 0.5 * a_th**2 / par[BULK])
+    else:                      # tensile mean stress only
+        w += np.where(p < 0, 0.5 * p**2 / par[BULK], 0.0)
+    if par[W_DISSIPATION] and dt > 0:
+        w += step_dissipation(delta, dt, par)
     new = {
         "Fp": Fp_new,
         "plastic_strain": eps_p + delta,

@@ -115,8 +115,8 @@ def test_uniform_bar_fails_at_griffith_stress_of_eq3():
     # Interior and truncated (boundary) balls alike: the mass-weighted mean of a uniform W is W.
     np.testing.assert_allclose(g, crit.C * crit.epsilon * below.energy_density, rtol=1e-14)
     above = uniaxial_bar(1.01 * sigma_c, h)
-    newly = crit.update(above)
-    assert above.failed.all() and np.array_equal(newly, np.arange(len(above)))
+    newly = crit.update(above)     # the criterion decides; Simulation.fail applies it
+    assert np.array_equal(newly, np.arange(len(above))) and not above.failed.any()
 
 
 def test_failed_neighbours_are_left_out_of_the_ball():
@@ -168,7 +168,7 @@ def test_failures_do_not_depend_on_point_order():
     newly_q = Eigenerosion.from_spacing(G_C, h, 1.2).update(mq)
     assert 0 < len(newly_p) < len(x) // 2
     assert np.array_equal(np.sort(perm[newly_q]), newly_p)
-    assert np.array_equal(mq.failed, mp.failed[perm])
+    assert not np.any(mp.failed[newly_p])
 
 
 def test_update_is_idempotent_and_keeps_failures():

@@ -366,7 +366,8 @@ def test_zero_time_step_is_elastic():
 
 # ---------------------------------------------------------------- energy density W
 def test_energy_density_options():
-    """stored = elastic + (1 - beta) W^p; free adds the compressive volumetric energy U(J)."""
+    """stored = elastic + (1 - beta) W^p; free adds the compressive volumetric free energy
+    U_c(eta) + a eta + a^2 / (2 K0), a = Gamma0 rho0 c_v (T_n - T0) (zero where p = 0)."""
     J, dt = 0.95, 1e-7
     F = isochoric_stretch(1e4, dt, 200, J=J)         # plastic flow under compression
     res = {mode: drive_point(Steel304L(erosion_energy=mode), F, dt)
@@ -380,12 +381,15 @@ def test_energy_density_options():
     mu = mat.shear_modulus * (1 - (T_n - mat.T0) / (mat.T_m - mat.T0))
     tau_eq = J * von_mises(res["elastic"].stress[-1])
     assert res["elastic"].energy_density[-1] == pytest.approx(tau_eq**2 / (6 * mu), rel=1e-10)
-    # "free" adds U = int_0^eta p_c, p_c = p_H (1 - Gamma0 eta / 2), by quadrature
+    # "free" adds U = int_0^eta p_c, p_c = p_H (1 - Gamma0 eta / 2), by quadrature, and the
+    # thermal terms at the temperature of each step's start
     eta = 1 - J
     u, _ = scipy.integrate.quad(lambda x: hugoniot_pressure(mat, x) * (1 - mat.Gamma0 * x / 2),
                                 0, eta, epsabs=0, epsrel=1e-13)
-    np.testing.assert_allclose(res["free"].energy_density - res["stored"].energy_density, u,
-                               rtol=1e-11)
+    T_start = np.append(mat.T0, res["free"].temperature[:-1])
+    a = mat.Gamma0 * mat.density * mat.c_v * (T_start - mat.T0)
+    np.testing.assert_allclose(res["free"].energy_density - res["stored"].energy_density,
+                               u + a * eta + a**2 / (2 * mat.bulk_modulus), rtol=1e-11)
 
 
 # ---------------------------------------------------------------- kernel vs numpy twin
@@ -421,7 +425,7 @@ def assert_close_per_point(a, b, rtol, atol):
     assert np.all(err <= rtol * size + atol), (err / (rtol * size + atol)).max()
 
 
-@pytest.mark.parametrize("mode", ["stored", "free"])
+@pytest.mark.parametrize("mode", ["incremental", "stored", "free", "legacy-stored"])
 def test_kernel_matches_numpy_reference_one_step(mode):
     rng = np.random.default_rng(5)
     mat = Steel304L(erosion_energy=mode)
@@ -543,3 +547,69 @@ def test_drive_point_starts_undeformed_at_298_K():
     np.testing.assert_array_equal(res.temperature, 298.0)
     np.testing.assert_array_equal(res.stress, 0.0)
     np.testing.assert_array_equal(res.energy_density, 0.0)
+
+
+# ---------------------------------------------------------------- W of eq. (3): thermo-elastic part
+@pytest.mark.parametrize("T", [400.0, 500.0, 700.0])
+def test_heated_stress_free_point_has_no_elastic_energy(T):
+    """Thermal expansion is not elastic energy: at the J where a point at T carries no stress,
+    J* = 1 + Gamma0 rho0 c_v (T - T0) / K0, W = 0 to round-off in every thermo-elastic option;
+    the legacy volumetric rule (U of the total J) reports the expansion as energy."""
+    mat = Steel304L()
+    a = mat.Gamma0 * mat.density * mat.c_v * (T - mat.T0)
+    J = 1 + a / mat.bulk_modulus
+    F = np.cbrt(J) * np.eye(3)[None]
+    for mode in ("incremental", "stored", "elastic", "free", "legacy-elastic"):
+        model = Steel304L(erosion_energy=mode)
+        internal = model.initial_state(1)
+        internal["temperature"][:] = T
+        stress, W = np.zeros((1, 3, 3)), np.zeros(1)
+        model.update(F, F, 0.0, internal, stress, W)
+        assert np.abs(stress).max() <= 1e-6 * a                 # stress-free (round-off of a)
+        if mode == "legacy-elastic":
+            assert W[0] == pytest.approx(0.5 * mat.bulk_modulus * (1 - J) ** 2, rel=1e-12)
+            assert W[0] > 1e6
+        else:
+            assert abs(W[0]) <= 1e-12 * a**2 / mat.bulk_modulus
+
+
+def test_isothermal_elastic_loading_energy_is_the_stress_work():
+    """Along an elastic, isothermal path in tension (J > 1, with shear) W equals the work
+    int P : dF done on the point (trapezoidal rule, error O(1/K^2)); under compression the
+    volumetric work gets no credit, so W is the deviatoric energy alone."""
+    rng = np.random.default_rng(11)
+    g = rng.normal(scale=0.01, size=(3, 3)) + 0.01 * np.eye(3)     # dilating, with shear
+    for mode in ("incremental", "elastic"):
+        mat = Steel304L(erosion_energy=mode, beta=0.0, **ELASTIC)
+        k_steps = 2000
+        F = np.eye(3) + np.linspace(0, 1, k_steps + 1)[:, None, None] * g
+        assert np.all(np.linalg.det(F[1:]) > 1)
+        res = drive_point(mat, F[1:], 1e-9)
+        P = np.linalg.det(F[1:])[:, None, None] * res.stress @ np.linalg.inv(F[1:]).transpose(0, 2, 1)
+        P = np.concatenate([np.zeros((1, 3, 3)), P])
+        work = np.sum(0.5 * (P[1:] + P[:-1]) * np.diff(F, axis=0), axis=(1, 2)).cumsum()
+        # the trapezoidal rule's error is below (1 / K)^2 = 2.5e-7 of the total
+        np.testing.assert_allclose(res.energy_density, work, rtol=0, atol=work[-1] / k_steps**2)
+        assert np.all(res.plastic_strain == 0) and np.all(res.temperature == mat.T0)
+    # compression: pure dilatation J < 1 gives W = 0, although the stress did work
+    mat = Steel304L(**ELASTIC)
+    res = drive_point(mat, np.cbrt(np.linspace(1, 0.95, 11)[1:])[:, None, None] * np.eye(3), 1e-9)
+    assert np.all(res.energy_density == 0) and np.all(np.trace(res.stress, axis1=1, axis2=2) < 0)
+
+
+def test_incremental_energy_adds_the_steps_viscous_dissipation():
+    """"incremental" - "stored" = Delta t psi*(delta / Delta t) = int_0^delta sigma_0 phi: at a
+    rate below the transition the closed form sigma_0 delta phi(delta) m1 / (m1 + 1)."""
+    dt = 1e-6
+    F = isochoric_stretch(1e3, dt, 60)                             # 1e3 1/s < epsdot_t
+    inc = drive_point(Steel304L(), F, dt)
+    sto = drive_point(Steel304L(erosion_energy="stored"), F, dt)
+    mat = Steel304L()
+    delta = np.diff(inc.plastic_strain, prepend=0.0)
+    flowing = delta > 0
+    assert np.count_nonzero(flowing) > 30
+    expected = mat.sigma_0 * delta * overstress(mat, delta / dt) / mat.sigma_0 * mat.m1 / (mat.m1 + 1)
+    np.testing.assert_allclose((inc.energy_density - sto.energy_density)[flowing],
+                               expected[flowing], rtol=1e-9,
+                               atol=1e-14 * inc.energy_density.max())   # round-off of W
+    np.testing.assert_array_equal((inc.energy_density - sto.energy_density)[~flowing], 0.0)

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..drive import CALIBRATED_C, audit_drive
-from ..erosion import Eigenerosion
+from ..erosion import Eigenerosion, epsilon_geometric_mean
 from ..errors import UserError
 from ..material import Steel304L
 from ..material.steel import PARAMETERS as MATERIAL_PARAMETERS
@@ -79,8 +79,12 @@ def build(config: dict) -> Case:
     spacing = material_point_spacing(disc.material_points.x)
     erosion = None
     if ero["enabled"]:
-        erosion = _user("erosion", lambda: Eigenerosion.from_spacing(
-            material.G_c, spacing, ero["epsilon_over_spacing"], ero["C"]))
+        length = ero["macroscopic_length_m"] or geometry.thickness
+        if ero["epsilon_rule"] == "geometric-mean":
+            epsilon = _user("erosion", lambda: epsilon_geometric_mean(spacing, length))
+        else:
+            epsilon = ero["epsilon_over_spacing"] * spacing
+        erosion = _user("erosion", lambda: Eigenerosion(material.G_c, ero["C"], epsilon=epsilon))
     problem = _user("solver", lambda: Problem(disc.nodes, disc.material_points, material,
                                               tractions=[drive], erosion=erosion, **sol))
     audit = audit_drive(drive, disc.nodes.x, material.density, geometry.thickness,
@@ -92,6 +96,7 @@ def build(config: dict) -> Case:
                   "surface": config["drive"]["surface"], "c_fitted_at": c_fitted_at,
                   **vars(drive.law)},
         "erosion": None if erosion is None else {"C": erosion.C, "epsilon_m": erosion.epsilon,
+                                                 "epsilon_rule": ero["epsilon_rule"],
                                                  "G_c_N_per_m": erosion.critical_energy_release_rate},
         "material_point_spacing_m": spacing,
         "mesh_volume_m3": float(disc.material_points.volume0.sum()),

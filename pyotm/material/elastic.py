@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import _kernels
 from .._threads import using_threads
+from .steel import skip_mask
 
 
 @dataclass(frozen=True)
@@ -40,11 +41,13 @@ class NeoHookean:
     def initial_state(self, m: int) -> dict[str, np.ndarray]:
         return {}
 
-    def update(self, F_old, F_new, dt, internal, stress, energy_density, threads=None) -> None:
-        """Cauchy stress and strain-energy density at ``F_new`` (the model has no history)."""
+    def update(self, F_old, F_new, dt, internal, stress, energy_density, threads=None,
+               skip=None) -> None:
+        """Cauchy stress and strain-energy density at ``F_new`` (the model has no history);
+        points of the bool mask ``skip`` are left untouched."""
         with using_threads(threads):
-            _kernels.neo_hookean(self.shear_modulus, self.lame_lambda, F_new.T, stress.T,
-                                 energy_density)
+            _kernels.neo_hookean(self.shear_modulus, self.lame_lambda, F_new.T,
+                                 skip_mask(skip, len(F_new)), stress.T, energy_density)
 
     def wave_speed(self, internal) -> float:
         """Small-strain longitudinal wave speed ``sqrt((lambda + 2 mu) / rho0)`` [m/s]."""

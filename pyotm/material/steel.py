@@ -46,8 +46,19 @@ PARAMETERS = {
     "c_v": (500.0, "J/(kg K)", *_POSITIVE, "304/304L data sheets (ASM), 0-100 C"),
 }
 
-#: W options -> (weight of the compressive volumetric energy, include stored cold work)
-EROSION_ENERGIES = {"stored": (0.0, True), "elastic": (0.0, False), "free": (1.0, True)}
+#: W of eq. (3), docs/eigenerosion.md -> (credit the compressive volumetric free energy, add the
+#: stored cold work (1 - beta) W^p, add the step's viscous dissipation, volumetric energy of the
+#: total J as before the thermo-elastic correction)
+EROSION_ENERGIES = {
+    "incremental": (False, True, True, False),   # the paper's W (default)
+    "stored": (False, True, False, False),
+    "elastic": (False, False, False, False),
+    "free": (True, True, False, False),          # the free energy A, compression included
+    "legacy-elastic": (False, False, False, True),
+    "legacy-stored": (False, True, False, True),
+}
+#: the default W of eq. (3)
+DEFAULT_EROSION_ENERGY = "incremental"
 
 #: internal-state arrays, name -> trailing shape
 STATE = {"Fp": (3, 3), "plastic_strain": (), "temperature": (), "plastic_work": (),
@@ -63,6 +74,16 @@ def _require_array(name: str, a, shape: tuple) -> None:
                          f"got {a.dtype} {a.shape} ({layout})")
 
 
+def skip_mask(skip, m: int) -> np.ndarray:
+    """The kernels' integer mask (M,) of points to leave untouched, from a bool mask or None."""
+    if skip is None:
+        return np.zeros(m, dtype=np.intc)
+    skip = np.asarray(skip)
+    if skip.shape != (m,) or skip.dtype != np.bool_:
+        raise ValueError(f"skip must be a bool array of shape ({m},), got {skip.dtype} {skip.shape}")
+    return skip.astype(np.intc)
+
+
 class Steel304L:
     """304L steel of the paper's Table 1 plus the documented extras (docs/material.md).
 
@@ -73,7 +94,7 @@ class Steel304L:
     ``T0`` and zero strain.
     """
 
-    def __init__(self, erosion_energy: str = "elastic", **overrides):
+    def __init__(self, erosion_energy: str = DEFAULT_EROSION_ENERGY, **overrides):
         unknown = sorted(set(overrides) - set(PARAMETERS))
         if unknown:
             raise ValueError(f"Steel304L: unknown parameter(s) {unknown}; "
@@ -130,12 +151,12 @@ class Steel304L:
         return limit
 
     def _kernel_parameters(self) -> np.ndarray:
-        w_compression, stored = EROSION_ENERGIES[self.erosion_energy]
+        compression, stored, dissipation, legacy = EROSION_ENERGIES[self.erosion_energy]
         return np.array([self.density, self.shear_modulus, self.bulk_modulus, self.s, self.Gamma0,
                          self.c_v, self.sigma_y, self.sigma_0, self.n, self.m1, self.m2,
                          self.eps0_p, self.epsdot0_p, self.epsdot_t, self.T0, self.T_m, self.l,
-                         self.beta, w_compression, (1 - self.beta) if stored else 0.0,
-                         self.eta_limit])
+                         self.beta, float(compression), (1 - self.beta) if stored else 0.0,
+                         self.eta_limit, float(dissipation), float(legacy)])
 
     def __repr__(self) -> str:
         values = ", ".join(f"{k}={getattr(self, k)!r}" for k in PARAMETERS)
@@ -160,7 +181,8 @@ class Steel304L:
                                            / self.density)
         return state
 
-    def update(self, F_old, F_new, dt, internal, stress, energy_density, threads=None) -> None:
+    def update(self, F_old, F_new, dt, internal, stress, energy_density, threads=None,
+               skip=None) -> None:
         """Constitutive update of all M points from ``F_old`` to ``F_new`` (M,3,3) over ``dt`` [s].
 
         An isothermal variational step at the temperatures of ``internal`` (the plastic-strain
@@ -168,10 +190,15 @@ class Steel304L:
         ``dT = beta dW^p / (rho0 c_v)``, eq. (13). ``F_old`` is only checked: the history is
         carried by ``internal['Fp']``. ``dt = 0`` gives the elastic response (no flow).
         Updates ``internal`` in place and writes the Cauchy stress [Pa] into ``stress`` (M,3,3)
-        and the energy density W [J/m^3 of reference volume] into ``energy_density`` (M,):
-        ``erosion_energy = "elastic"`` (default): mu |dev Ee|^2 + U(J) where J > 1;
-        ``"stored"``: plus the stored cold work (1 - beta) W^p; ``"free"``: U(J) in compression too.
-        Points with det F <= 0 get NaN stress and W and keep their state.
+        and the energy density W of eq. (3) [J/m^3 of reference volume] into ``energy_density``
+        (M,), chosen by ``erosion_energy`` (docs/eigenerosion.md): ``"incremental"`` (default)
+        the thermo-elastic free energy relative to the stress-free state at T (volumetric part
+        only under tensile mean stress) + the stored cold work (1 - beta) W^p + the step's
+        viscous dissipation; ``"stored"`` without the dissipation; ``"elastic"`` the
+        thermo-elastic part alone; ``"free"`` the free energy, compression included;
+        ``"legacy-elastic"`` / ``"legacy-stored"`` the volumetric energy of the total J.
+        Points with det F <= 0 get NaN stress and W and keep their state. ``skip`` (M,) bool,
+        optional: points left untouched (state, stress and W), e.g. failed points.
         All arrays must be C-contiguous float64 (no copies are made).
         """
         dt = float(dt)
@@ -190,7 +217,7 @@ class Steel304L:
             _require_array(f"internal[{name!r}]", internal[name], (m, *shape))
         s = internal
         with using_threads(threads):
-            _kernels.viscoplastic_update(self._par, dt, F_new.T, s["Fp"].T, s["plastic_strain"],
+            _kernels.viscoplastic_update(self._par, dt, F_new.T, skip_mask(skip, m), s["Fp"].T, s["plastic_strain"],
                                          s["temperature"], s["plastic_work"], s["plastic_rate"],
                                          s["wave_speed"], s["newton_iterations"], stress.T,
                                          energy_density)
