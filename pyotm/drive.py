@@ -22,13 +22,13 @@ from scipy.sparse import csr_matrix
 PAPER_LITERAL = {"P_max": 33.3e9, "f": 1.745, "T_max": 10.4e-6, "T_p": 2500e-6, "c": 120.0,
                  "R_l": 0.092}
 
-#: Decay constant c of the "calibrated" mode, fitted by examples/calibrate_drive.py (secant
-#: method on full runs of the cap's `default` preset with pyotm's defaults: exposed-surface drive,
-#: W = "elastic", C = C_3D, eps = 1.2 spacing) so that the terminal witness velocity, eq. (14), is
-#: 1.8 km/s; it gave 1810 m/s. docs/drive.md records the runs. The rigid-impulse estimate
-#: (:func:`rigid_impulse_estimate_of_c`) was 370.4. The cap case takes c per resolution preset
-#: (``pyotm.cases.cap_problem.CALIBRATED_C_BY_PRESET``): this value at `default`.
+#: Decay constant c of the "calibrated" mode: one value for every resolution, fitted so that the
+#: terminal witness velocity, eq. (14), is 1.8 km/s (docs/drive.md records the fit and its runs;
+#: docs/cap_case.md the velocities it gives at each resolution, a result, not refitted). The
+#: rigid-impulse estimate (:func:`rigid_impulse_estimate_of_c`) is 370.4.
 CALIBRATED_C = 261.44
+#: the resolution preset and criterion at which CALIBRATED_C was fitted (summary.json records it)
+CALIBRATED_C_FITTED_AT = "default, with the fracture criterion before the incremental W"
 
 #: Chemical energy of the charge, W of eq. (9) as printed (5049 kJ) [J]; 912.5 g x 5.5 kJ/g
 #: would give 5018.75 kJ (see docs/drive.md).

@@ -9,8 +9,8 @@ from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
 from pyotm import cli, config as configuration
-from pyotm.cases.cap_problem import build, calibrated_c
-from pyotm.drive import CALIBRATED_C
+from pyotm.cases.cap_problem import build, cap_drive_parameters
+from pyotm.drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT
 from pyotm.cases.cap_zones import ZONE_EDGES_M, erosion_by_zone, fragments_by_zone, reference_radius
 from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
@@ -202,15 +202,16 @@ def test_report_regenerates_plots_of_a_finished_or_partial_run(tiny_run, tmp_pat
     assert cli.main(["report", str(tmp_path / "nowhere")]) == 2
 
 
-@pytest.mark.parametrize("resolution, fitted_at, c", [
-    ("tiny", "default", CALIBRATED_C), ("default", "default", CALIBRATED_C), ("fine", "fine", 291.8),
-    ("paper", "fine", 291.8), (None, "default", CALIBRATED_C)])
-def test_each_resolution_has_the_c_of_its_calibrated_drive(resolution, fitted_at, c):
-    assert calibrated_c(resolution) == (fitted_at, c)
+@pytest.mark.parametrize("resolution", ["tiny", "default", "fine", "paper"])
+def test_every_resolution_has_the_one_c_of_the_calibrated_drive(resolution):
+    """One drive constant for every resolution: what differs between them is a result."""
+    config = configuration.merge(configuration.defaults(), {"resolution": {"preset": resolution}},
+                                 "test")
+    assert cap_drive_parameters(configuration.validate(config)) == (CALIBRATED_C, CALIBRATED_C_FITTED_AT)
 
 
-def test_the_cap_takes_its_resolutions_c_unless_c_is_given():
-    """The calibrated drive of the built case has the preset's c; an explicit [drive] c wins;
+def test_the_cap_takes_the_calibrated_c_unless_c_is_given():
+    """The calibrated drive of the built case has the fitted c; an explicit [drive] c wins;
     paper-literal keeps the printed c = 120 (and its audit warns)."""
     def drive(overrides):
         config = configuration.merge(configuration.defaults(),
@@ -218,7 +219,7 @@ def test_the_cap_takes_its_resolutions_c_unless_c_is_given():
         parameters = build(configuration.validate(config)).parameters["drive"]
         return parameters["c"], parameters["c_fitted_at"]
 
-    assert drive({}) == (CALIBRATED_C, "default")
+    assert drive({}) == (CALIBRATED_C, CALIBRATED_C_FITTED_AT)
     assert drive({"drive": {"c": 300.0}}) == (300.0, "given")
     with pytest.warns(UserWarning, match="EXCEEDS THE CHARGE'S ENERGY"):
         assert drive({"drive": {"mode": "paper-literal"}}) == (120.0, None)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..drive import CALIBRATED_C, audit_drive
+from ..drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT, audit_drive
 from ..erosion import Eigenerosion, epsilon_geometric_mean
 from ..errors import UserError
 from ..material import Steel304L
@@ -31,20 +31,15 @@ REFERENCE = {
 }
 
 
-#: c of the "calibrated" drive fitted at each resolution preset (docs/drive.md). The witness
-#: velocity depends on the resolution: a finer cap erodes less and stays driven longer.
-#: `default`: the secant fit of examples/calibrate_drive.py (CALIBRATED_C). `fine`: the default's
-#: c scaled by the impulse, c v / 1.8 km/s, from a `fine` run at that c (2009 m/s), checked by a
-#: `fine` run at the result (1829 m/s). `tiny` and `--spacing` runs take the `default` value;
-#: `paper` takes the `fine` one, which was not fitted there.
-CALIBRATED_C_BY_PRESET = {"tiny": ("default", CALIBRATED_C), "default": ("default", CALIBRATED_C),
-                          "fine": ("fine", 291.8), "paper": ("fine", 291.8)}
-
-
-def calibrated_c(preset: str | None) -> tuple[str, float]:
-    """(preset it was fitted at, c) of the calibrated drive for a resolution ``preset`` (None: a
-    run at a given spacing, which takes the `default` fit)."""
-    return CALIBRATED_C_BY_PRESET[preset or "default"]
+def cap_drive_parameters(config: dict) -> tuple[float | None, str | None]:
+    """(c, where it came from) of the cap's drive for a validated configuration: a given
+    ``[drive] c`` ("given"), the one fitted c of the calibrated mode for every resolution
+    (``CALIBRATED_C``, fitted at ``CALIBRATED_C_FITTED_AT``), or None for the printed c."""
+    if "c" in config["drive"]:
+        return config["drive"]["c"], "given"
+    if config["drive"]["mode"] == "calibrated":
+        return CALIBRATED_C, CALIBRATED_C_FITTED_AT
+    return None, None
 
 
 def material_point_spacing(x: np.ndarray) -> float:
@@ -71,9 +66,9 @@ def build(config: dict) -> Case:
     disc = _user("resolution", lambda: geometry.build(preset, spacing=res["spacing_m"],
                                                       layers=res["layers"], density=material.density))
     drive_parameters = {k: v for k, v in config["drive"].items() if k != "mode"}
-    c_fitted_at = "given" if "c" in drive_parameters else None  # None: the printed c
-    if config["drive"]["mode"] == "calibrated" and c_fitted_at is None:
-        c_fitted_at, drive_parameters["c"] = calibrated_c(preset)
+    c, c_fitted_at = cap_drive_parameters(config)
+    if c is not None:
+        drive_parameters["c"] = c
     drive = _user("drive", lambda: geometry.pressure_drive(disc, config["drive"]["mode"],
                                                            **drive_parameters))
     spacing = material_point_spacing(disc.material_points.x)

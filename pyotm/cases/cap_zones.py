@@ -26,19 +26,24 @@ from .cap_problem import build
 ZONE_EDGES_M = (0.0, 0.040, 0.060, 0.070, 0.080, 0.0921)
 
 
-def reference_radius(run_dir) -> np.ndarray:
-    """(M,) reference in-plane radius r0 of each material point of the run [m]."""
+def reference_positions(run_dir) -> np.ndarray:
+    """(M, 3) reference positions of the material points of the run [m]."""
     path = Path(run_dir) / "config.toml"
     if not path.is_file():
         raise UserError(f"{path} does not exist: not a run directory of the cap")
     config = configuration.validate(configuration.load_toml(path))
     if config["case"]["name"] != "cap":
         raise UserError(f"{path} is a run of case {config['case']['name']!r}, not 'cap'")
-    x0 = build(config).problem.material_points.x
+    return build(config).problem.material_points.x
+
+
+def reference_radius(run_dir) -> np.ndarray:
+    """(M,) reference in-plane radius r0 of each material point of the run [m]."""
+    x0 = reference_positions(run_dir)
     return np.hypot(x0[:, 0], x0[:, 1])
 
 
-def _point_data(path) -> dict[str, np.ndarray]:
+def point_data(path) -> dict[str, np.ndarray]:
     reader = vtkXMLUnstructuredGridReader()
     reader.SetFileName(str(path))
     reader.Update()
@@ -61,7 +66,7 @@ def erosion_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M) -> list[dict]:
     for time, name, file in read_pvd(run_dir / "cap.pvd"):
         if name != "material_points":
             continue
-        data = _point_data(run_dir / file)
+        data = point_data(run_dir / file)
         mass, failed = data["mass"], data["failed"].astype(bool)
         if len(mass) != len(r0):
             raise UserError(f"{file} has {len(mass)} material points; the run's discretisation "
@@ -73,13 +78,12 @@ def erosion_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M) -> list[dict]:
     return rows
 
 
-def fragments_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M,
-                      min_points=REPORTED_MIN_POINTS) -> dict[int, list[dict]]:
-    """For each ``min_points``: per zone of origin (the mass-weighted mean r0 of a fragment's
-    points), the count and disk-radius mean and std [m] of the fragments of that size."""
+def fragments_of_origin(run_dir, r0: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """The run's ``fragments.csv`` columns and, for each of its rows, the fragment's zone of
+    origin: the mass-weighted mean reference radius r0 of its points [m] (last frame)."""
     run_dir = Path(run_dir)
     last = [file for _, name, file in read_pvd(run_dir / "cap.pvd") if name == "material_points"][-1]
-    data = _point_data(run_dir / last)
+    data = point_data(run_dir / last)
     if "fragment_id" not in data:
         raise UserError(f"{last} has no fragment_id: the run did not finish")
     label, mass = data["fragment_id"], data["mass"]
@@ -88,7 +92,15 @@ def fragments_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M,
     intact = label >= 0
     weight = np.bincount(label[intact], mass[intact], minlength=len(ids))
     origin = np.bincount(label[intact], mass[intact] * r0[intact], minlength=len(ids)) / weight
-    zone = _zones(origin[ids], np.asarray(edges))
+    return table, origin[ids]
+
+
+def fragments_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M,
+                      min_points=REPORTED_MIN_POINTS) -> dict[int, list[dict]]:
+    """For each ``min_points``: per zone of origin (the mass-weighted mean r0 of a fragment's
+    points), the count and disk-radius mean and std [m] of the fragments of that size."""
+    table, origin = fragments_of_origin(run_dir, r0)
+    zone = _zones(origin, np.asarray(edges))
     result = {}
     for n in min_points:
         rows = []

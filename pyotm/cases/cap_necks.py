@@ -1,0 +1,116 @@
+"""Localisation before fracture: plastic strain and thickness along a circumference of the cap.
+
+The paper (§4, Fig. 6) sees the plastic strain cover the cap, then localise along the meridians
+into a periodic structure whose bands become radial cracks. :func:`circumference_profiles` reads
+a run's frames and, for the material points whose reference in-plane radius r0 lies in a band,
+bins them by their reference azimuth θ0: per bin, the mass-weighted mean effective plastic
+strain, the thinnest thickness (the reference thickness times the smallest principal stretch of
+Fp, the plastic thinning) and the failed mass fraction. :func:`dominant_mode` is the
+circumferential mode number n of the largest Fourier amplitude of the plastic strain: n necks
+around the circumference, the count the radial fragments of a ring would have.
+``python examples/cap_necks.py RUN_DIR`` prints the table and writes ``cap_necks.png``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..output.vtk import read_pvd
+from .cap_zones import point_data, reference_positions
+
+
+@dataclass
+class CircumferenceProfile:
+    """One frame's profile along the band, ``bins`` azimuthal bins (SI units)."""
+
+    t_s: float
+    theta: np.ndarray            # (bins,) bin centres [rad]
+    plastic_strain: np.ndarray   # (bins,) mass-weighted mean effective plastic strain
+    thickness_m: np.ndarray      # (bins,) thinnest point of the bin: t0 lambda_min(Fp) [m]
+    failed_fraction: np.ndarray  # (bins,) failed mass fraction
+
+
+def dominant_mode(signal: np.ndarray, max_mode: int | None = None) -> tuple[int, float]:
+    """(n, relative amplitude) of the largest circumferential Fourier mode n >= 1 of a periodic
+    ``signal`` sampled on equal bins: the amplitude of cos(n θ) relative to the mean."""
+    signal = np.asarray(signal, dtype=float)
+    if signal.ndim != 1 or len(signal) < 4 or not np.all(np.isfinite(signal)):
+        raise ValueError("signal must be a finite 1-D array of at least 4 bins")
+    spectrum = np.fft.rfft(signal) / len(signal)
+    top = len(spectrum) - 1 if max_mode is None else min(max_mode, len(spectrum) - 1)
+    amplitude = 2 * np.abs(spectrum[1:top + 1])
+    n = int(np.argmax(amplitude)) + 1
+    mean = abs(spectrum[0].real)
+    return n, float(amplitude[n - 1] / mean) if mean > 0 else float("inf")
+
+
+def circumference_profiles(run_dir, band_m=(0.070, 0.075), bins: int = 360,
+                           t_range_s=(20e-6, 30e-6), thickness_m: float | None = None
+                           ) -> list[CircumferenceProfile]:
+    """The profiles of the frames of ``run_dir`` with ``t_range_s[0] <= t <= t_range_s[1]``,
+    over the points with ``band_m[0] <= r0 < band_m[1]``."""
+    run_dir = Path(run_dir)
+    x0 = reference_positions(run_dir)
+    r0 = np.hypot(x0[:, 0], x0[:, 1])
+    in_band = (r0 >= band_m[0]) & (r0 < band_m[1])
+    if np.count_nonzero(in_band) < bins:
+        raise UserError(f"the band r0 in [{band_m[0] * 1e3:g}, {band_m[1] * 1e3:g}) mm holds "
+                        f"{np.count_nonzero(in_band)} points, fewer than the {bins} bins")
+    theta0 = np.arctan2(x0[in_band, 1], x0[in_band, 0]) % (2 * np.pi)
+    k = np.minimum((theta0 / (2 * np.pi) * bins).astype(int), bins - 1)
+    if np.bincount(k, minlength=bins).min() == 0:
+        raise UserError(f"some of the {bins} azimuthal bins hold no point: use fewer bins")
+    if thickness_m is None:
+        from .. import config as configuration
+        config = configuration.validate(configuration.load_toml(run_dir / "config.toml"))
+        thickness_m = config["geometry"]["thickness_m"]
+    centres = (np.arange(bins) + 0.5) * 2 * np.pi / bins
+    profiles = []
+    for t, name, file in read_pvd(run_dir / "cap.pvd"):
+        if name != "material_points" or not (t_range_s[0] * (1 - 1e-9) <= t <= t_range_s[1] * (1 + 1e-9)):
+            continue
+        data = point_data(run_dir / file)
+        if len(data["mass"]) != len(r0):
+            raise UserError(f"{file} has {len(data['mass'])} material points; the run has {len(r0)}")
+        mass = data["mass"][in_band]
+        failed = data["failed"][in_band].astype(bool)
+        fp = data["Fp"][in_band].reshape(-1, 3, 3)
+        stretch = np.sqrt(np.linalg.eigvalsh(np.swapaxes(fp, 1, 2) @ fp)[:, 0])
+        weight = np.bincount(k, mass, minlength=bins)
+        eps = np.bincount(k, mass * data["plastic_strain"][in_band], minlength=bins) / weight
+        thinnest = np.full(bins, np.inf)
+        np.minimum.at(thinnest, k, thickness_m * stretch)
+        profiles.append(CircumferenceProfile(
+            t_s=t, theta=centres, plastic_strain=eps, thickness_m=thinnest,
+            failed_fraction=np.bincount(k, mass * failed, minlength=bins) / weight))
+    if not profiles:
+        raise UserError(f"{run_dir} has no frame between {t_range_s[0] * 1e6:g} and "
+                        f"{t_range_s[1] * 1e6:g} us")
+    return profiles
+
+
+def plot_profiles(profiles: list[CircumferenceProfile], path, title: str = "") -> Path:
+    """Plastic strain and thinnest thickness against the azimuth, one curve per frame."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(12, 7), sharex=True)
+    for p in profiles:
+        label = f"{p.t_s * 1e6:.1f} µs"
+        axes[0].plot(np.degrees(p.theta), p.plastic_strain, lw=0.8, label=label)
+        axes[1].plot(np.degrees(p.theta), p.thickness_m * 1e3, lw=0.8, label=label)
+    axes[0].set_ylabel("effective plastic strain")
+    axes[1].set_ylabel("thinnest thickness [mm]")
+    axes[1].set_xlabel("reference azimuth θ0 [deg]")
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[0].set_title(title)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
