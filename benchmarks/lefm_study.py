@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from pyotm.discretisation import box_mesh, from_tetrahedra
-from pyotm.erosion import EpsilonNeighbours, energy_release_rate
+from pyotm.erosion import C_UNIFORM_STRAIN, EpsilonNeighbours, energy_release_rate
 from pyotm.material import NeoHookean
 from pyotm.solver import Problem, Simulation
 
@@ -219,10 +219,22 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="coarse resolutions only")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--cap-rule", action="store_true",
+                        help="the cap's ball rule: eps / s = sqrt(L / s) of its default, fine and "
+                             "paper presets (s: material-point spacing), C_UNIFORM_STRAIN and the "
+                             "LEFM C, at H = 4, 6, 8 h; writes results/fracture_cap_rule.md")
     args = parser.parse_args()
     epsilons = [1.2, 2.0, 3.0]
     constants = [4.0 / 3.0, C_LEFM_3D]
-    if args.quick:
+    name = "fracture.md"
+    if args.cap_rule:
+        strips = [Strip(4), Strip(6), Strip(8)]
+        s_over_h = material_point_spacing_over_cell(strips[0])
+        # eps / s of the cap at default, fine, paper (docs/eigenerosion.md, "C and epsilon")
+        epsilons = [round(r * s_over_h, 3) for r in (1.900, 2.590, 3.170)]
+        constants = [C_UNIFORM_STRAIN, C_LEFM_3D]
+        name = "fracture_cap_rule.md"
+    elif args.quick:
         strips = [Strip(2), Strip(4)]
     else:   # refinement at band = 3; the pre-crack width and the loading rate at H = 8 h
         strips = [Strip(n) for n in (2, 4, 6, 8, 12)] + [Strip(8, band=2), Strip(8, band=4),
@@ -235,10 +247,17 @@ def main():
         print(strip, info, flush=True)
         for row in r:
             print("   ", {k: round(float(v), 4) for k, v in row.items()}, flush=True)
-    write_table(rows, runs)
+    write_table(rows, runs, name)
 
 
-def write_table(rows, runs):
+def material_point_spacing_over_cell(strip: Strip) -> float:
+    """Mean nearest-neighbour distance of the strip's material points over its cell size h."""
+    from scipy.spatial import cKDTree
+    x = strip.build().material_points.x
+    return float(np.mean(cKDTree(x).query(x, k=2)[0][:, 1])) / strip.h
+
+
+def write_table(rows, runs, name="fracture.md"):
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                             text=True).stdout.strip()
     lines = ["| H/h | band | T_c/T1 | eps/h | C | K_I/K_Ic at first failure | error | failed point (x - a, y)/h | J/G |",
@@ -259,7 +278,7 @@ def write_table(rows, runs):
         "H/h: half-height over cell size; band: pre-crack width in cells; T_c/T1: time to the LEFM load "
         "in fundamental periods; J/G: slice J-integral estimate over the LEFM G at that load.", "",
         *lines, "", "Cost (1 thread):", *cost, ""])
-    path = Path(__file__).parent / "results" / "fracture.md"
+    path = Path(__file__).parent / "results" / name
     path.write_text(text)
     print(text)
 
