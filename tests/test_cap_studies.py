@@ -2,6 +2,7 @@
 and observed order (pyotm.cases.cap_convergence), the circumferential profiles and their
 dominant mode (pyotm.cases.cap_necks), and the fragments figure (pyotm.output.fragments_figure)."""
 
+import json
 import math
 
 import numpy as np
@@ -52,6 +53,8 @@ def test_dominant_mode_finds_the_number_of_necks(n):
 def test_convergence_metrics_of_a_run(tiny, tmp_path):
     m = run_metrics(tiny)
     assert m["n_material_points"] == 4074
+    erosion = json.loads((tiny / "summary.json").read_text())["parameters"]["erosion"]
+    assert erosion["epsilon_rule"] == "geometric-mean" and 2 < erosion["points_per_ball_mean"] < 4
     assert m["epsilon_m"] == pytest.approx(math.sqrt(m["spacing_m"] * 3e-3), rel=1e-12)
     eroded = list(m["eroded_at"].values())
     assert all(0 <= a <= b <= 1 for a, b in zip(eroded, eroded[1:]))

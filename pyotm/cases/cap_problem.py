@@ -47,6 +47,11 @@ def material_point_spacing(x: np.ndarray) -> float:
     return float(np.mean(cKDTree(x).query(x, k=2)[0][:, 1]))
 
 
+def points_per_ball(x: np.ndarray, epsilon: float) -> float:
+    """Mean number of material points (itself included) in a ball of radius ``epsilon``."""
+    return float(np.mean(cKDTree(x).query_ball_point(x, epsilon, return_length=True)))
+
+
 def _user(section: str, build):
     """Run ``build``; a ValueError (bad parameter) becomes a UserError naming the section."""
     try:
@@ -92,6 +97,8 @@ def build(config: dict) -> Case:
                   **vars(drive.law)},
         "erosion": None if erosion is None else {"C": erosion.C, "epsilon_m": erosion.epsilon,
                                                  "epsilon_rule": ero["epsilon_rule"],
+                                                 "points_per_ball_mean": points_per_ball(
+                                                     disc.material_points.x, erosion.epsilon),
                                                  "G_c_N_per_m": erosion.critical_energy_release_rate},
         "material_point_spacing_m": spacing,
         "mesh_volume_m3": float(disc.material_points.volume0.sum()),
