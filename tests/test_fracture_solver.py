@@ -12,7 +12,7 @@ import pytest
 from scipy.optimize import brentq
 
 from pyotm.discretisation import box_mesh, from_tetrahedra
-from pyotm.erosion import C_3D, Eigenerosion, mass_budget
+from pyotm.erosion import C_3D, C_UNIFORM_STRAIN, Eigenerosion, mass_budget
 from pyotm.material import NeoHookean
 from pyotm.neighbours import NodalNeighbourhoods
 from pyotm.solver import Problem, Simulation
@@ -61,20 +61,23 @@ def griffith_stress_neo_hookean(material, critical_energy_density):
     return uniaxial_stress_state(material, a)[2]
 
 
-def test_uniform_bar_fails_at_the_griffith_stress():
+@pytest.mark.parametrize("C, eps_over_h", [(C_3D, 1.2), (C_UNIFORM_STRAIN, 0.92)])
+def test_uniform_bar_fails_at_the_griffith_stress(C, eps_over_h):
     """An OTM bar (12 x 2 x 2 cells) pulled by grips at both ends (the x-velocity of the nodes
     of the last 3 cell layers prescribed, affine in x, ramped smoothly over 5 wave transits, lateral
     faces free). The stress in the bar stays uniform and uniaxial, and the bar fails at the first
     step where C eps W >= G_c, at sigma_c = sqrt(2 E G_c / (C eps)) (Neo-Hookean: see
-    griffith_stress_neo_hookean), with the Neo-Hookean W the material reports."""
+    griffith_stress_neo_hookean), with the Neo-Hookean W the material reports. Both the LEFM C
+    with eps = 1.2 h and the cap's criterion: C_UNIFORM_STRAIN with eps / h = 0.92 (the cap's
+    eps / s = 2.59 at `fine`, s = 0.354 h on this tetrahedral lattice)."""
     nx, L = 12, 1.0
     h = L / nx
     d = from_tetrahedra(*box_mesh((L, 2 * h, 2 * h), (nx, 2, 2)), density=STEEL.density)
     nodes, mp = d.nodes, d.material_points
-    epsilon = 1.2 * h
+    epsilon = eps_over_h * h
     critical_strain = 1e-3
-    Gc = C_3D * epsilon * 0.5 * STEEL.E * critical_strain**2   # failure near strain 1e-3
-    erosion = RecordingErosion(Eigenerosion(Gc, C_3D, epsilon=epsilon))
+    Gc = C * epsilon * 0.5 * STEEL.E * critical_strain**2   # failure near strain 1e-3
+    erosion = RecordingErosion(Eigenerosion(Gc, C, epsilon=epsilon))
     X = nodes.x[:, 0].copy()
     grip = (X < 3 * h + 1e-12) | (X > L - 3 * h - 1e-12)
     nodes.fixed[grip, 0] = True
@@ -110,14 +113,14 @@ def test_uniform_bar_fails_at_the_griffith_stress():
     np.testing.assert_allclose(np.mean(mp.F[:, 1, 1]), b, rtol=1e-6)
     assert sigma == pytest.approx(sigma_exact, rel=2e-3)
     # failure on the first step where the criterion is met, at the Griffith stress
-    sigma_c = griffith_stress_neo_hookean(STEEL, Gc / (C_3D * epsilon))
-    sigma_c_linear = math.sqrt(2 * STEEL.E * Gc / (C_3D * epsilon))
+    sigma_c = griffith_stress_neo_hookean(STEEL, Gc / (C * epsilon))
+    sigma_c_linear = math.sqrt(2 * STEEL.E * Gc / (C * epsilon))
     assert sigma_before < sigma_c <= sigma * (1 + 1e-4)
     assert abs(sigma / sigma_c - 1) < 0.02
     assert abs(sigma / sigma_c_linear - 1) < 0.02
     assert sigma - sigma_before < 2.5e-3 * sigma_c   # load step E rate dt = 2.1e-3 sigma_c
     g = erosion.criterion.last_energy_release_rate
-    np.testing.assert_allclose(g, C_3D * epsilon * W, rtol=1e-4)   # eq. (3): W uniform to 4e-5
+    np.testing.assert_allclose(g, C * epsilon * W, rtol=1e-4)   # eq. (3): W uniform to 4e-5
 
 
 # ---------------------------------------------------------------- 2. pre-cracked strip: LEFM
