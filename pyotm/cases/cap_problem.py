@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..drive import CALIBRATED_C, audit_drive
-from ..erosion import Eigenerosion
+from ..drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT, audit_drive
+from ..erosion import Eigenerosion, epsilon_geometric_mean
 from ..errors import UserError
 from ..material import Steel304L
 from ..material.steel import PARAMETERS as MATERIAL_PARAMETERS
@@ -31,25 +31,25 @@ REFERENCE = {
 }
 
 
-#: c of the "calibrated" drive fitted at each resolution preset (docs/drive.md). The witness
-#: velocity depends on the resolution: a finer cap erodes less and stays driven longer.
-#: `default`: the secant fit of examples/calibrate_drive.py (CALIBRATED_C). `fine`: the default's
-#: c scaled by the impulse, c v / 1.8 km/s, from a `fine` run at that c (2009 m/s), checked by a
-#: `fine` run at the result (1829 m/s). `tiny` and `--spacing` runs take the `default` value;
-#: `paper` takes the `fine` one, which was not fitted there.
-CALIBRATED_C_BY_PRESET = {"tiny": ("default", CALIBRATED_C), "default": ("default", CALIBRATED_C),
-                          "fine": ("fine", 291.8), "paper": ("fine", 291.8)}
-
-
-def calibrated_c(preset: str | None) -> tuple[str, float]:
-    """(preset it was fitted at, c) of the calibrated drive for a resolution ``preset`` (None: a
-    run at a given spacing, which takes the `default` fit)."""
-    return CALIBRATED_C_BY_PRESET[preset or "default"]
+def cap_drive_parameters(config: dict) -> tuple[float | None, str | None]:
+    """(c, where it came from) of the cap's drive for a validated configuration: a given
+    ``[drive] c`` ("given"), the one fitted c of the calibrated mode for every resolution
+    (``CALIBRATED_C``, fitted at ``CALIBRATED_C_FITTED_AT``), or None for the printed c."""
+    if "c" in config["drive"]:
+        return config["drive"]["c"], "given"
+    if config["drive"]["mode"] == "calibrated":
+        return CALIBRATED_C, CALIBRATED_C_FITTED_AT
+    return None, None
 
 
 def material_point_spacing(x: np.ndarray) -> float:
     """Mean distance from a material point to its nearest neighbour [m]."""
     return float(np.mean(cKDTree(x).query(x, k=2)[0][:, 1]))
+
+
+def points_per_ball(x: np.ndarray, epsilon: float) -> float:
+    """Mean number of material points (itself included) in a ball of radius ``epsilon``."""
+    return float(np.mean(cKDTree(x).query_ball_point(x, epsilon, return_length=True)))
 
 
 def _user(section: str, build):
@@ -71,16 +71,20 @@ def build(config: dict) -> Case:
     disc = _user("resolution", lambda: geometry.build(preset, spacing=res["spacing_m"],
                                                       layers=res["layers"], density=material.density))
     drive_parameters = {k: v for k, v in config["drive"].items() if k != "mode"}
-    c_fitted_at = "given" if "c" in drive_parameters else None  # None: the printed c
-    if config["drive"]["mode"] == "calibrated" and c_fitted_at is None:
-        c_fitted_at, drive_parameters["c"] = calibrated_c(preset)
+    c, c_fitted_at = cap_drive_parameters(config)
+    if c is not None:
+        drive_parameters["c"] = c
     drive = _user("drive", lambda: geometry.pressure_drive(disc, config["drive"]["mode"],
                                                            **drive_parameters))
     spacing = material_point_spacing(disc.material_points.x)
     erosion = None
     if ero["enabled"]:
-        erosion = _user("erosion", lambda: Eigenerosion.from_spacing(
-            material.G_c, spacing, ero["epsilon_over_spacing"], ero["C"]))
+        length = ero["macroscopic_length_m"] or geometry.thickness
+        if ero["epsilon_rule"] == "geometric-mean":
+            epsilon = _user("erosion", lambda: epsilon_geometric_mean(spacing, length))
+        else:
+            epsilon = ero["epsilon_over_spacing"] * spacing
+        erosion = _user("erosion", lambda: Eigenerosion(material.G_c, ero["C"], epsilon=epsilon))
     problem = _user("solver", lambda: Problem(disc.nodes, disc.material_points, material,
                                               tractions=[drive], erosion=erosion, **sol))
     audit = audit_drive(drive, disc.nodes.x, material.density, geometry.thickness,
@@ -92,6 +96,9 @@ def build(config: dict) -> Case:
                   "surface": config["drive"]["surface"], "c_fitted_at": c_fitted_at,
                   **vars(drive.law)},
         "erosion": None if erosion is None else {"C": erosion.C, "epsilon_m": erosion.epsilon,
+                                                 "epsilon_rule": ero["epsilon_rule"],
+                                                 "points_per_ball_mean": points_per_ball(
+                                                     disc.material_points.x, erosion.epsilon),
                                                  "G_c_N_per_m": erosion.critical_energy_release_rate},
         "material_point_spacing_m": spacing,
         "mesh_volume_m3": float(disc.material_points.volume0.sum()),
