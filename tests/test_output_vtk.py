@@ -242,12 +242,14 @@ def test_render_continuous_scalars_and_inputs(tmp_path):
 
 
 def test_frames_dir_matches_rundir_cleanup(tmp_path, material_points):
-    """What FrameWriter writes is exactly what prepare_run_dir(overwrite=True) cleans."""
-    FrameWriter(tmp_path, "cap").write(0.0, material_points, {"mass": material_points.mass},
-                                       Nodes.at_rest(np.zeros((2, 3))))
+    """What FrameWriter writes in a run directory is recorded, so that
+    prepare_run_dir(overwrite=True) cleans exactly that."""
+    with rundir.open_run_dir(tmp_path):
+        FrameWriter(tmp_path, "cap").write(0.0, material_points, {"mass": material_points.mass},
+                                           Nodes.at_rest(np.zeros((2, 3))))
     (tmp_path / "notes.txt").write_text("mine")
     rundir.prepare_run_dir(tmp_path, overwrite=True)
-    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [rundir.MANIFEST, "notes.txt"]
 
 
 def test_empty_cloud_and_missing_pvd_on_resume(tmp_path):

@@ -1,18 +1,27 @@
-"""Run directory (refuse / clean only pyotm's files), run log, atomic writes, CSV series."""
+"""Run directory (refuse / clean only the files pyotm recorded writing, lock), run log, atomic
+writes, CSV series."""
 
 import logging
+import subprocess
+import sys
+import textwrap
 
 import numpy as np
 import pytest
 
 from pyotm.errors import UserError
-from pyotm.output.rundir import (RunDirectoryExists, atomic_write, prepare_run_dir,
-                                 setup_run_log)
+from pyotm.output.rundir import (MANIFEST, RunDirectoryExists, RunDirectoryInUse, atomic_write,
+                                 open_run_dir, prepare_run_dir, record_output, setup_run_log)
 from pyotm.output.series import CsvSeries, read_csv_series
 
-PYOTM_FILES = ["cap.pvd", "velocity.csv", "summary.json", "checkpoint.npz", "checkpoint_001.npz",
-               "run.log", "fragments.png", "frames/cap_mp_000000.vtu", ".checkpoint.npz.x1.tmp"]
-USER_FILES = ["notes.txt", "case.toml", "frames/my_movie.mp4", "sub/velocity.csv", "data.npz"]
+PYOTM_FILES = ["cap.pvd", "velocity.csv", "summary.json", "checkpoint.npz", "run.log",
+               "fragments.png", "frames/cap_mp_000000.vtu", "frames/cap_nodes_000000.vtu"]
+#: the user's own files, with the names and extensions pyotm's outputs have too
+USER_FILES = ["notes.txt", "case.toml", "frames/my_movie.mp4", "sub/velocity.csv", "data.npz",
+              "my_measurements.csv", "photo_of_setup.png", "scan.vtu", "scan.pvd",
+              "frames/my_scan.vtu", ".hidden.tmp", "checkpoint_001.npz"]
+OUTPUTS = ("cap.pvd", "velocity.csv", "summary.json", "checkpoint.npz", "run.log", "fragments.png",
+           "frames/cap_mp_*.vtu", "frames/cap_nodes_*.vtu")
 
 
 def populate(root, names):
@@ -21,14 +30,33 @@ def populate(root, names):
         (root / name).write_text(name)
 
 
+def write_as_pyotm(root, names):
+    """Write ``names`` the way a run does: recorded in the run directory's manifest first."""
+    root.mkdir(parents=True, exist_ok=True)
+    with open_run_dir(root, resume=True) as run_dir:
+        for name in names:
+            if (root / name).parent != root and not (root / name).parent.exists():
+                record_output(root / name.split("/")[0], directory=True)
+                (root / name).parent.mkdir()
+            with atomic_write(root / name, "w") as f:
+                f.write(name)
+    return run_dir
+
+
+def files(root):
+    return sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file())
+
+
 def test_creates_missing_directory_with_parents(tmp_path):
     run = prepare_run_dir(tmp_path / "a" / "b", overwrite=False)
-    assert run.is_dir() and run.is_absolute() and not any(run.iterdir())
+    assert run.is_dir() and run.is_absolute()
+    assert [p.name for p in run.iterdir()] == [MANIFEST]  # the manifest alone: still empty
     assert prepare_run_dir(run, overwrite=False) == run  # empty: reused
 
 
 def test_refuses_non_empty_directory_and_touches_nothing(tmp_path):
-    populate(tmp_path, PYOTM_FILES + USER_FILES)
+    populate(tmp_path, USER_FILES)
+    write_as_pyotm(tmp_path, PYOTM_FILES)
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     with pytest.raises(RunDirectoryExists) as info:
         prepare_run_dir(tmp_path, overwrite=False)
@@ -37,27 +65,98 @@ def test_refuses_non_empty_directory_and_touches_nothing(tmp_path):
     assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
 
 
-def test_overwrite_removes_only_pyotm_outputs(tmp_path):
-    populate(tmp_path, PYOTM_FILES + USER_FILES)
-    prepare_run_dir(tmp_path, overwrite=True)
-    left = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
-    assert left == sorted(USER_FILES)
+def test_overwrite_removes_only_the_files_pyotm_recorded(tmp_path):
+    """The user's *.csv, *.png, *.vtu, *.pvd, .*.tmp survive --overwrite: only what the manifest
+    lists goes (and the temporary files of those names a killed run left)."""
+    populate(tmp_path, USER_FILES)
+    write_as_pyotm(tmp_path, PYOTM_FILES)
+    populate(tmp_path, [".checkpoint.npz.abcd1234.tmp", "frames/.cap_mp_000000.vtu.x_y_z_12.tmp"])
+    with open_run_dir(tmp_path, overwrite=True, outputs=OUTPUTS) as run_dir:
+        assert run_dir.names == set()
+    assert files(tmp_path) == sorted(USER_FILES + [MANIFEST])
     for name in USER_FILES:
         assert (tmp_path / name).read_text() == name
 
 
+def test_overwrite_of_a_folder_without_a_manifest_deletes_nothing(tmp_path):
+    """`--out . --overwrite` in a folder of CSVs and PNGs: nothing of it is pyotm's."""
+    populate(tmp_path, USER_FILES)
+    prepare_run_dir(tmp_path, overwrite=True, outputs=OUTPUTS)
+    assert files(tmp_path) == sorted(USER_FILES + [MANIFEST])
+
+
+def test_overwrite_refuses_to_replace_a_file_it_did_not_write(tmp_path):
+    """A user's velocity.csv where the run would write its own: refused before anything is
+    deleted, and a write to an unrecorded existing name is refused too."""
+    write_as_pyotm(tmp_path, ["summary.json"])
+    populate(tmp_path, ["velocity.csv"])
+    with pytest.raises(UserError, match="velocity.csv.*no record"):
+        prepare_run_dir(tmp_path, overwrite=True, outputs=OUTPUTS)
+    assert files(tmp_path) == sorted([MANIFEST, "summary.json", "velocity.csv"])
+    with open_run_dir(tmp_path, resume=True):
+        with pytest.raises(UserError, match="no record of writing"):
+            with atomic_write(tmp_path / "velocity.csv", "w") as f:
+                f.write("pyotm's")
+    assert (tmp_path / "velocity.csv").read_text() == "velocity.csv"
+
+
+def test_manifest_entries_outside_the_directory_are_ignored(tmp_path):
+    run = tmp_path / "run"
+    write_as_pyotm(run, ["summary.json"])
+    populate(tmp_path, ["precious.txt"])
+    with open(run / MANIFEST, "a") as f:
+        f.write("../precious.txt\n/etc/hostname\nsub/../../precious.txt\n")
+    prepare_run_dir(run, overwrite=True)
+    assert (tmp_path / "precious.txt").read_text() == "precious.txt"
+    assert not (run / "summary.json").exists()
+
+
 def test_overwrite_removes_empty_frames_dir_and_keeps_other_dirs(tmp_path):
-    populate(tmp_path, ["frames/cap_mp_000000.vtu", "frames/cap_nodes_000000.vtu", "cap.pvd"])
+    write_as_pyotm(tmp_path, ["frames/cap_mp_000000.vtu", "frames/cap_nodes_000000.vtu", "cap.pvd"])
     (tmp_path / "empty_user_dir").mkdir()
     prepare_run_dir(tmp_path, overwrite=True)
-    assert [p.name for p in tmp_path.iterdir()] == ["empty_user_dir"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MANIFEST, "empty_user_dir"]
 
 
 def test_a_file_is_not_a_run_directory(tmp_path):
     (tmp_path / "f").write_text("x")
     with pytest.raises(UserError, match="not a directory"):
         prepare_run_dir(tmp_path / "f", overwrite=True)
+    with pytest.raises(UserError, match="is a file, not a directory"):
+        prepare_run_dir(tmp_path / "f" / "run", overwrite=False)
     assert (tmp_path / "f").read_text() == "x"
+
+
+def test_one_process_at_a_time_in_a_run_directory(tmp_path):
+    """The manifest's flock: a second opener (here another process) is refused with the pid of
+    the holder, and the lock goes with the process however it ends."""
+    holder = subprocess.Popen([sys.executable, "-c", textwrap.dedent(f"""
+        import sys, time
+        from pyotm.output.rundir import open_run_dir
+        with open_run_dir({str(tmp_path)!r}, resume=True):
+            print("locked", flush=True)
+            time.sleep(60)
+        """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(RunDirectoryInUse, match=rf"in use .*pid {holder.pid}"):
+            open_run_dir(tmp_path, resume=True)
+        with pytest.raises(RunDirectoryInUse):
+            open_run_dir(tmp_path, overwrite=True)
+    finally:
+        holder.kill()
+        holder.wait()
+    open_run_dir(tmp_path, resume=True).close()  # SIGKILL released it
+
+
+def test_resume_removes_the_temporary_files_of_a_killed_write(tmp_path):
+    write_as_pyotm(tmp_path, ["checkpoint.npz", "frames/cap_mp_000000.vtu"])
+    populate(tmp_path, [".checkpoint.npz.k1ll3d_1.tmp", "frames/.cap_mp_000000.vtu.abcdefgh.tmp",
+                        ".notes.txt.abcdefgh.tmp"])
+    with open_run_dir(tmp_path, resume=True):
+        pass
+    assert files(tmp_path) == sorted([MANIFEST, ".notes.txt.abcdefgh.tmp", "checkpoint.npz",
+                                      "frames/cap_mp_000000.vtu"])
 
 
 def test_run_log_collects_pyotm_loggers_once(tmp_path):

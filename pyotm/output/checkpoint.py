@@ -85,6 +85,14 @@ def load_checkpoint(path):
     """
     path = Path(path)
     try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+    except OSError as exc:
+        raise CheckpointError(f"cannot read checkpoint '{path}': {exc.strerror or exc}") from None
+    if magic != b"PK\x03\x04":  # np.load would take other bytes for a pickle or a .npy file
+        raise CheckpointError(f"'{path}' is not a pyotm checkpoint: it is not an .npz (zip) "
+                              f"archive" + (" (the file is empty)" if not magic else ""))
+    try:
         with np.load(path, allow_pickle=False) as npz:
             data = {name: npz[name] for name in npz.files}  # reads (and CRC-checks) everything
     except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pyotm.errors import UserError
-from pyotm.output.rundir import atomic_write
+from pyotm.output.rundir import atomic_write, record_output
 
 
 class CsvSeries:
@@ -32,6 +32,7 @@ class CsvSeries:
         self.columns = list(columns)
         if not self.columns or len(set(self.columns)) != len(self.columns):
             raise ValueError(f"columns={self.columns!r}; expected distinct names, time first")
+        record_output(self.path)
         if resume_from is None:
             self._file = open(self.path, "w", newline="", encoding="utf-8")
             csv.writer(self._file).writerow(self.columns)
@@ -46,7 +47,7 @@ class CsvSeries:
             text = self.path.read_text(encoding="utf-8")
         except FileNotFoundError as exc:
             raise UserError(f"cannot resume time series '{self.path}': file not found") from exc
-        rows = list(csv.reader(io.StringIO(text)))
+        rows = list(csv.reader(io.StringIO(_complete_lines(text))))
         if not rows or rows[0] != self.columns:
             raise UserError(f"cannot resume time series '{self.path}': its header "
                             f"{rows[0] if rows else []} is not {self.columns}")
@@ -93,10 +94,41 @@ def _time_le(text: str, time: float) -> bool:
 
 
 def read_csv_series(path) -> dict[str, np.ndarray]:
-    """Columns of a CSV series as float64 arrays, keyed by column name."""
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = list(csv.reader(f))
-    if not rows:
+    """Columns of a CSV series as float64 arrays, keyed by column name.
+
+    A last row cut short (no line end: what a killed run or a full disk leaves) is left out; any
+    other malformed row raises ``UserError`` naming the file and the line.
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+        rows = list(csv.reader(io.StringIO(_complete_lines(text))))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise UserError(f"cannot read time series '{path}': {exc}") from None
+    if not rows or not rows[0]:
         raise UserError(f"time series '{path}' is empty (no header)")
-    values = np.array(rows[1:], dtype=np.float64).reshape(len(rows) - 1, len(rows[0]))
-    return {name: values[:, i].copy() for i, name in enumerate(rows[0])}
+    header, body = rows[0], rows[1:]
+    for line, row in enumerate(body, start=2):
+        if not _complete(row, len(header)):
+            raise UserError(f"time series '{path}', line {line}: {len(row)} values "
+                            f"{row[:4]}{'...' if len(row) > 4 else ''} for the {len(header)} "
+                            f"columns {header}")
+    values = np.array(body, dtype=np.float64).reshape(len(body), len(header))
+    return {name: values[:, i].copy() for i, name in enumerate(header)}
+
+
+def _complete_lines(text: str) -> str:
+    """``text`` without a last line that has no line end (a row cut short); a header alone
+    keeps its line."""
+    if text.endswith("\n") or "\n" not in text:
+        return text
+    return text[: text.rindex("\n") + 1]
+
+
+def _complete(row: list[str], width: int) -> bool:
+    if len(row) != width:
+        return False
+    try:
+        [float(v) for v in row]
+    except ValueError:
+        return False
+    return True

@@ -25,7 +25,7 @@ from vtkmodules.vtkIOCore import vtkLZ4DataCompressor, vtkLZMADataCompressor, vt
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridWriter
 
 from pyotm.errors import UserError
-from pyotm.output.rundir import FRAMES_DIR, atomic_path, atomic_write
+from pyotm.output.rundir import FRAMES_DIR, atomic_path, atomic_write, record_output
 from pyotm.state import MaterialPoints, Nodes
 
 COMPRESSORS = {"zlib": vtkZLibDataCompressor, "lz4": vtkLZ4DataCompressor,
@@ -210,6 +210,8 @@ class FrameWriter:
         self.run_dir = Path(run_dir)
         self.name = name
         self.compressor = compressor
+        if not (self.run_dir / FRAMES_DIR).is_dir():
+            record_output(self.run_dir / FRAMES_DIR, directory=True)
         (self.run_dir / FRAMES_DIR).mkdir(exist_ok=True)
         self.pvd = PvdSeries(self.run_dir / f"{name}.pvd", resume_from=resume_from)
         self.frame = len({t for t, _, _ in self.pvd.entries})
