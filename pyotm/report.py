@@ -10,6 +10,7 @@ velocity), ``erosion.png`` (eroded and discarded mass fractions over time),
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 
@@ -17,11 +18,25 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .errors import UserError  # noqa: E402
 from .fragments import REPORTED_MIN_POINTS, radius_statistics  # noqa: E402
+from .output import rundir  # noqa: E402
 from .output.series import read_csv_series  # noqa: E402
+
+#: the files a report writes in the run directory
+OUTPUTS = ("velocity.png", "energies.png", "erosion.png", "fragments.png", "fragments_3d.png",
+           "report.txt")
+
+
+#: the columns the report reads from each series
+_COLUMNS = {"velocity.csv": ("t_s", "v_mid_m_per_s"),
+            "energies.csv": ("t_s", "kinetic_J", "internal_work_J", "discarded_kinetic_J",
+                             "drive_work_J", "plastic_work_J"),
+            "erosion.csv": ("t_s", "eroded_mass_fraction", "discarded_mass_fraction"),
+            "fragments.csv": ("n_points", "volume_m3", "disk_radius_m")}
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray] | None:
@@ -29,6 +44,9 @@ def _read_csv(path: Path) -> dict[str, np.ndarray] | None:
     if not path.is_file():
         return None
     data = read_csv_series(path)
+    missing = [c for c in _COLUMNS.get(path.name, ()) if c not in data]
+    if missing:
+        raise UserError(f"{path} lacks the column(s) {missing}: not a series pyotm wrote")
     return data if len(next(iter(data.values()))) else None
 
 
@@ -39,29 +57,57 @@ def energy_balance_error(energies: dict[str, np.ndarray]) -> np.ndarray:
     return (total - energies["drive_work_J"]) / scale
 
 
+def _read_summary(path: Path) -> dict:
+    if not path.is_file():
+        return {}
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise UserError(f"cannot read {path}: {error}") from None
+    if not isinstance(summary, dict):
+        raise UserError(f"cannot read {path}: it holds a JSON {type(summary).__name__}, not the "
+                        f"object a run writes")
+    return summary
+
+
+def _recording(run_dir: Path):
+    """The run directory's manifest for the files of the report: the active run directory's
+    (a run writing its report) or the directory's own, opened without taking its lock (a report
+    may be made while the run goes on)."""
+    active = rundir._ACTIVE
+    if active is not None and active.path == run_dir.absolute():
+        return contextlib.nullcontext(active)
+    return rundir.RunDirectory(run_dir, lock=False, adopt=OUTPUTS)
+
+
 def make_report(run_dir) -> Path:
     """Write the plots and ``report.txt`` of ``run_dir``; returns the path of the report."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"run directory {run_dir} does not exist")
-    summary_path = run_dir / "summary.json"
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-    reference = summary.get("reference", {})
+    summary = _read_summary(run_dir / "summary.json")
     velocity = _read_csv(run_dir / "velocity.csv")
     energies = _read_csv(run_dir / "energies.csv")
-    fragments = _read_csv(run_dir / "fragments.csv")
-    erosion = _read_csv(run_dir / "erosion.csv")
     if velocity is None and energies is None:
         raise UserError(f"{run_dir} holds no velocity.csv or energies.csv: not a pyotm run directory")
+    with _recording(run_dir):
+        return _make_report(run_dir, summary, velocity, energies)
+
+
+def _make_report(run_dir: Path, summary: dict, velocity, energies) -> Path:
+    reference = summary.get("reference") if isinstance(summary.get("reference"), dict) else {}
+    fragments = _read_csv(run_dir / "fragments.csv")
+    erosion = _read_csv(run_dir / "erosion.csv")
     lines = [f"pyotm run {run_dir}", f"status: {summary.get('status', 'partial (no summary.json)')}"]
     if velocity is not None:
         _plot_velocity(run_dir / "velocity.png", velocity, reference)
         finite = np.isfinite(velocity["v_mid_m_per_s"])
         if finite.any():
             last = np.flatnonzero(finite)[-1]
+            measured = reference.get("terminal_velocity_m_per_s")
             lines.append(f"witness velocity at t = {velocity['t_s'][last] * 1e6:.2f} us: "
-                         f"{velocity['v_mid_m_per_s'][last]:.1f} m/s (measured terminal "
-                         f"{reference.get('terminal_velocity_m_per_s', float('nan')):.0f} m/s)")
+                         f"{velocity['v_mid_m_per_s'][last]:.1f} m/s" +
+                         ("" if measured is None else f" (measured terminal {measured:.0f} m/s)"))
         if not finite[-1]:
             lines.append("the witness ring was eroded away (no mass left on its nodes) after "
                          f"t = {velocity['t_s'][last if finite.any() else 0] * 1e6:.2f} us")
@@ -76,25 +122,40 @@ def make_report(run_dir) -> Path:
     if fragments is not None:
         radius = fragments["disk_radius_m"][fragments["n_points"] > 1]
         _plot_fragments(run_dir / "fragments.png", radius, reference)
-        lines.append(f"experiment: disk radius "
-                     f"{reference.get('fragment_radius_mean_m', float('nan')) * 1e3:.2f} +- "
-                     f"{reference.get('fragment_radius_std_m', float('nan')) * 1e3:.2f} mm")
+        if "fragment_radius_mean_m" in reference and "fragment_radius_std_m" in reference:
+            lines.append(f"experiment: disk radius {reference['fragment_radius_mean_m'] * 1e3:.2f}"
+                         f" +- {reference['fragment_radius_std_m'] * 1e3:.2f} mm")
         for n in REPORTED_MIN_POINTS:
-            stats = radius_statistics(fragments["n_points"], fragments["volume_m3"],
-                                      fragments["disk_radius_m"], n)
-            lines.append(f"fragments of >= {n} points: {stats['fragments']}, disk radius "
-                         f"{stats['disk_radius_mean'] * 1e3:.2f} +- "
-                         f"{stats['disk_radius_std'] * 1e3:.2f} mm, volume-weighted mean "
-                         f"{stats['disk_radius_volume_weighted_mean'] * 1e3:.2f} mm")
+            lines.append(_fragment_line(fragments, n))
     if (run_dir / "checkpoint.npz").is_file():
         lines.append(_render_fragments(run_dir))
     for key in ("eroded_mass_fraction", "discarded_mass_fraction", "n_material_points", "n_steps",
                 "wall_time_s", "mp_steps_per_s"):
-        if summary.get(key) is not None:
+        if isinstance(summary.get(key), (int, float)) and not isinstance(summary[key], bool):
             lines.append(f"{key}: {summary[key]:.4g}")
     path = run_dir / "report.txt"
-    path.write_text("\n".join(lines) + "\n")
+    with rundir.atomic_write(path, "w", encoding="utf-8") as handle:
+        handle.write("\n".join(lines) + "\n")
     return path
+
+
+def _fragment_line(fragments, n: int) -> str:
+    """Count and disk-radius statistics of the fragments of at least ``n`` points; the count
+    alone where there are none (no mean of an empty class)."""
+    stats = radius_statistics(fragments["n_points"], fragments["volume_m3"],
+                              fragments["disk_radius_m"], n)
+    if not stats["fragments"]:
+        return f"fragments of >= {n} points: 0"
+    return (f"fragments of >= {n} points: {stats['fragments']}, disk radius "
+            f"{stats['disk_radius_mean'] * 1e3:.2f} +- {stats['disk_radius_std'] * 1e3:.2f} mm, "
+            f"volume-weighted mean {stats['disk_radius_volume_weighted_mean'] * 1e3:.2f} mm")
+
+
+def _save(fig, path) -> None:
+    """Save a figure as PNG atomically (recorded in the run directory's manifest)."""
+    with rundir.atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
 
 
 def _render_fragments(run_dir: Path) -> str:
@@ -126,8 +187,7 @@ def _plot_velocity(path, velocity, reference):
     ax.set(xlabel="time [µs]", ylabel="witness axial velocity [km/s]")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _plot_energies(path, energies):
@@ -141,8 +201,7 @@ def _plot_energies(path, energies):
     ax.set(xlabel="time [µs]", ylabel="energy [kJ]")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _erosion_history(erosion, parts: int = 4) -> str:
@@ -164,8 +223,7 @@ def _plot_erosion(path, erosion, reference):
     ax.set(xlabel="time [µs]", ylabel="mass fraction [%]", ylim=(0, 100))
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _plot_fragments(path, radius, reference):
@@ -178,7 +236,7 @@ def _plot_fragments(path, radius, reference):
         ax.axvline(mean, color="k", label="experiment mean")
         ax.axvspan(mean - std, mean + std, color="k", alpha=0.15, label="experiment ± std")
     ax.set(xlabel="fragment disk radius [mm]", ylabel="count")
+    ax.yaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))  # counts are whole
     ax.legend()
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
