@@ -9,6 +9,9 @@ after keeping its last good checkpoint and frames.
 from __future__ import annotations
 
 import argparse
+import math
+import re
+import signal
 import sys
 import warnings
 
@@ -16,6 +19,7 @@ from . import config as configuration
 from .errors import SimulationError, UserError
 
 CASES = ("cap",)
+DEFAULT_OUT = "runs/cap"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -39,34 +43,60 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
                         "(with --layers, instead of a preset)")
     parser.add_argument("--layers", type=int, help="layers of elements through the thickness")
     parser.add_argument("--drive", choices=("calibrated", "paper-literal"), help="drive mode")
-    parser.add_argument("--t-end", type=float, metavar="US", help="simulated time [µs] (default 40)")
-    parser.add_argument("--frames", type=int, help="number of VTK frames (default 20)")
+    parser.add_argument("--t-end", type=float, metavar="US", help="simulated time [µs] (default "
+                        "40); with --resume, a later end continues the run")
+    parser.add_argument("--frames", type=int, help="number of VTK frames (default 20); with "
+                        "--resume, over the whole continued run")
     parser.add_argument("--threads", type=int, help="OpenMP threads (default: OMP_NUM_THREADS)")
-    parser.add_argument("--out", default="runs/cap", help="run directory (default runs/cap)")
-    parser.add_argument("--overwrite", action="store_true", help="replace pyotm's outputs in --out")
+    parser.add_argument("--out", help=f"run directory (default {DEFAULT_OUT})")
+    parser.add_argument("--overwrite", action="store_true", help="replace the files pyotm wrote "
+                        "in --out (it keeps every other file)")
     parser.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-#: option, attribute, unit, check, valid range
-_OPTION_RANGES = (("--t-end", "t_end", "µs", lambda v: v > 0, "> 0"),
-                  ("--spacing", "spacing", "mm", lambda v: v > 0, "> 0"),
-                  ("--layers", "layers", "", lambda v: v >= 1, ">= 1"),
-                  ("--frames", "frames", "", lambda v: v >= 1, ">= 1"),
-                  ("--threads", "threads", "", lambda v: v >= 1, ">= 1"))
+#: option -> (section, key, unit the user types, factor from SI to that unit)
+_OPTIONS = {"--t-end": ("run", "t_end_s", "µs", 1e6), "--spacing": ("resolution", "spacing_m", "mm", 1e3),
+            "--layers": ("resolution", "layers", "", 1), "--frames": ("run", "frames", "", 1),
+            "--threads": ("run", "threads", "", 1)}
+#: the options that a resume takes (the rest is recorded in the run directory)
+_RESUME_OPTIONS = ("--t-end", "--frames", "--threads")
+_SI_UNIT = {"s": "t_end_s", "m": "spacing_m"}
 
 
-def check_options(args) -> None:
-    """Range checks of the numeric options, in the units the user typed."""
-    for option, attribute, unit, ok, valid in _OPTION_RANGES:
-        value = getattr(args, attribute)
-        if value is not None and not ok(value):
-            raise UserError(f"{option} {value:g} {unit}".rstrip() + f" is not valid: it must be {valid}")
+def _attribute(option: str) -> str:
+    return option[2:].replace("-", "_")
+
+
+def _option_values(args) -> dict:
+    """{(section, key): SI value} of the numeric options given on the command line."""
+    values = {}
+    for option, (section, key, _, factor) in _OPTIONS.items():
+        value = getattr(args, _attribute(option))
+        if value is not None:
+            values[(section, key)] = value / factor if factor != 1 else value
+    return values
+
+
+def _as_option(error: configuration.ParameterError, given: dict) -> UserError:
+    """The shared validator's error about a value typed as an option, in that option's units."""
+    for option, (section, key, unit, factor) in _OPTIONS.items():
+        if (section, key) == (error.section, error.key) and (section, key) in given:
+            value = error.value * factor if factor != 1 else error.value
+            requirement = error.requirement
+            if unit:  # the bounds in the requirement, from SI into the option's unit
+                si = "s" if key.endswith("_s") else "m"
+                requirement = re.sub(rf"(-?\d+(?:\.\d*)?(?:e[-+]?\d+)?) {si}\b",
+                                     lambda m: f"{float(m[1]) * factor:g} {unit}", requirement)
+            shown = f"{value:g}" if isinstance(value, float) else str(value)
+            return UserError(f"{option} {shown} {unit}".rstrip() + f" is not valid: it must be "
+                             f"{requirement}")
+    return error
 
 
 def config_from_args(args) -> dict:
     """The effective configuration: defaults, then --config, then the command-line options."""
-    check_options(args)
+    given = _option_values(args)
     c = configuration.load_toml(args.config) if args.config else configuration.defaults()
     overrides: dict[str, dict] = {}
 
@@ -75,31 +105,110 @@ def config_from_args(args) -> dict:
             overrides.setdefault(section, {})[key] = value
 
     put("resolution", "preset", args.resolution)
-    put("resolution", "spacing_m", None if args.spacing is None else args.spacing * 1e-3)
-    put("resolution", "layers", args.layers)
     put("drive", "mode", args.drive)
-    put("run", "t_end_s", None if args.t_end is None else args.t_end * 1e-6)
-    put("run", "frames", args.frames)
-    put("run", "threads", args.threads)
-    c = configuration.merge(c, overrides, "command line")
-    if (c["resolution"]["spacing_m"] is None) != (c["resolution"]["layers"] is None):
-        raise UserError("give --spacing and --layers together (or neither, for a preset)")
-    return configuration.validate(c)
+    for (section, key), value in given.items():
+        put(section, key, value)
+    try:
+        c = configuration.merge(c, overrides, "command line")
+        if (c["resolution"]["spacing_m"] is None) != (c["resolution"]["layers"] is None):
+            raise UserError("give --spacing and --layers together (or neither, for a preset)")
+        return configuration.validate(c)
+    except configuration.ParameterError as error:
+        raise _as_option(error, given) from None
+
+
+def cap_size(config: dict) -> tuple[int, int] | None:
+    """(nodes, material points) the cap of ``config`` will have, estimated without building it:
+    a hexagonal lattice of the spacing on the disk of radius R alpha plus its boundary ring,
+    ``layers + 1`` node layers and 3 tetrahedra (one material point each) per prism.  None where
+    the geometry is invalid (the build then says why)."""
+    from .cases.spherical_cap import PRESETS
+
+    g, res = config["geometry"], config["resolution"]
+    preset = PRESETS.get(res["preset"], {}) if res["spacing_m"] is None else {}
+    h = res["spacing_m"] if res["spacing_m"] is not None else preset.get("spacing")
+    layers = res["layers"] if res["layers"] is not None else preset.get("layers")
+    R, r = g["radius_of_curvature_m"], g["in_plane_radius_m"]
+    if h is None or layers is None or not 0 < r < R:
+        return None
+    disk = R * math.asin(r / R)
+    if not 0 < h <= disk / 3:
+        return None
+    ring = math.ceil(2 * math.pi * disk / h)
+    inside = math.pi * (disk - 0.5 * h) ** 2 / (math.sqrt(3) / 2 * h * h)
+    surface = inside + ring
+    triangles = 2 * surface - ring - 2  # Euler's formula of a triangulated disk
+    return round(surface * (layers + 1)), round(3 * triangles * layers)
+
+
+def _check_resume_options(args) -> None:
+    if args.case is not None:
+        raise UserError(f"--resume continues the case recorded in {args.resume}; leave out "
+                        f"'{args.case}'")
+    for option in ("--config", "--resolution", "--spacing", "--layers", "--drive", "--out",
+                   "--overwrite"):
+        value = getattr(args, _attribute(option))
+        if value not in (None, False):
+            raise UserError(f"{option} cannot be used with --resume: the run's configuration is "
+                            f"recorded in {args.resume}/config.toml; a resume takes only "
+                            f"{', '.join(_RESUME_OPTIONS)} and --quiet")
 
 
 def run_from_args(args) -> dict:
     from .cases import cap_problem
     from .run import run_case
 
-    c = config_from_args(args)
     if args.resume:
-        return run_case(c, cap_problem.build, args.resume, resume=True, progress=not args.quiet)
-    return run_case(c, cap_problem.build, args.out, overwrite=args.overwrite, progress=not args.quiet)
+        _check_resume_options(args)
+        given = _option_values(args)
+        try:
+            return run_case(None, cap_problem.build, args.resume, resume=True,
+                            progress=not args.quiet,
+                            resume_overrides={key: value for (_, key), value in given.items()})
+        except configuration.ParameterError as error:
+            raise _as_option(error, given) from None
+    c = config_from_args(args)
+    return run_case(c, cap_problem.build, args.out or DEFAULT_OUT, overwrite=args.overwrite,
+                    progress=not args.quiet, estimate_size=cap_size)
+
+
+def _one_line(text) -> str:
+    return " ".join(str(text).split("\n")).replace("\r", " ")
+
+
+def _terminate(number, frame):
+    from .run import Interrupted
+
+    raise Interrupted("SIGTERM", None)
 
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     warnings.simplefilter("always", UserWarning)
+    previous = {}
+    if _in_main_thread():
+        # SIGTERM stops like Ctrl-C; a file size limit (ulimit -f) fails the write that
+        # crosses it instead of killing the process
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _terminate)
+        previous[signal.SIGXFSZ] = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    try:
+        return _main(args)
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
+def _in_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _main(args) -> int:
+    from .output.rundir import output_error
+    from .run import Interrupted
+
+    out = (args.resume or args.out or DEFAULT_OUT) if args.command == "run" else args.run_dir
     try:
         if args.command == "report":
             from .report import make_report
@@ -109,15 +218,29 @@ def main(argv=None) -> int:
             raise UserError("name a case (pyotm run cap) or --resume DIR")
         summary = run_from_args(args)
     except UserError as error:
-        print(f"pyotm: error: {error}", file=sys.stderr)
+        print(f"pyotm: error: {_one_line(error)}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"pyotm: error: {_one_line(output_error(error))}", file=sys.stderr)
         return 2
     except SimulationError as error:
-        print(f"pyotm: the simulation stopped: {error}", file=sys.stderr)
+        print(f"pyotm: the simulation stopped: {_one_line(error)}", file=sys.stderr)
         return 3
+    except Interrupted as stop:
+        where = (f" at t = {stop.time * 1e6:.3f} µs (step {stop.step}); checkpoint written"
+                 if stop.checkpointed else "; the last checkpoint is kept")
+        resume = f"; resume with: pyotm run --resume {out}" if args.command == "run" else ""
+        print(f"pyotm: stopped by {stop.signal_name}{where}{resume}", file=sys.stderr)
+        return 128 + signal.Signals[stop.signal_name].value
     except KeyboardInterrupt:
-        print("pyotm: interrupted; resume with --resume", file=sys.stderr)
+        resume = f"; resume with: pyotm run --resume {out}" if args.command == "run" else ""
+        print(f"pyotm: interrupted; the last checkpoint is kept{resume}", file=sys.stderr)
         return 130
-    out = args.resume or args.out
+    if summary.get("resumed") == "already finished":
+        print(f"pyotm: the run in {out} is already finished at t = "
+              f"{summary['t_end_s'] * 1e6:.2f} µs: nothing to do (--t-end with a later time "
+              f"continues it)")
+        return 0
     v_mid = summary["v_mid_final_m_per_s"]
     print(f"done: {summary['n_steps']} steps, t = {summary['t_end_s'] * 1e6:.2f} µs, "
           f"witness velocity {'n/a' if v_mid is None else f'{v_mid:.0f} m/s'}"

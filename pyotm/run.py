@@ -10,8 +10,11 @@ directory: ``config.toml`` (the full effective configuration), ``run.log``, ``ve
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import signal
+import threading
 import time as wall_clock
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +25,8 @@ from . import __version__, config as configuration, report
 from .errors import SimulationError, UserError
 from .fragments import REPORTED_MIN_POINTS, find_fragments
 from .output.checkpoint import load_checkpoint, save_checkpoint
-from .output.rundir import atomic_write, prepare_run_dir, setup_run_log
+from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, close_run_log, open_run_dir,
+                            output_error, setup_run_log)
 from .output.series import CsvSeries, read_csv_series
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
@@ -32,6 +36,8 @@ log = logging.getLogger("pyotm.run")
 
 CHECKPOINT = "checkpoint.npz"
 CONFIG = "config.toml"
+#: the checkpoint's ``extra`` entry of the run record: configuration and accounting
+RUN_RECORD = "run_record"
 VELOCITY_COLUMNS = ["t_s", "v_mid_m_per_s"]
 ENERGY_COLUMNS = ["t_s", "kinetic_J", "internal_work_J", "discarded_kinetic_J", "drive_work_J",
                   "stored_W_J", "plastic_work_J", "eroded_W_J"]
@@ -93,37 +99,276 @@ def erosion_row(sim: Simulation) -> dict:
             "discarded_mass_fraction": float(np.sum(mp.mass[sim.discarded])) / total}
 
 
-def run_case(config: dict, build_case, out_dir, *, overwrite: bool = False, resume: bool = False,
-             progress: bool = True) -> dict:
+#: the part of the configuration a resume may change: the end, the frames, the threads
+RESUMABLE = ("t_end_s", "frames", "checkpoint_interval_s", "threads")
+SUMMARY = "summary.json"
+#: relative tolerance of "the run has reached t_end" and of "a frame time has been reached"
+_TIME_TOL = 1e-12
+
+
+def run_outputs(case_name: str) -> tuple[str, ...]:
+    """Glob patterns (relative to the run directory) of every file a run of ``case_name``
+    writes; a new run refuses to start where one of them exists and is not pyotm's."""
+    return (CONFIG, RUN_LOG, CHECKPOINT, SUMMARY, "velocity.csv", "energies.csv", "erosion.csv",
+            "fragments.csv", f"{case_name}.pvd", *report.OUTPUTS,
+            f"{FRAMES_DIR}/{case_name}_mp_*.vtu", f"{FRAMES_DIR}/{case_name}_nodes_*.vtu")
+
+
+# ------------------------------------------------------------------------------ memory guard
+#: Peak resident memory of a run: a base (Python, numpy, scipy, VTK, the renderer) plus a cost
+#: per material point that covers its share of the nodes, the max-ent shape functions and
+#: their Verlet lists, the eigenerosion neighbourhoods and the solver's work arrays.  Measured
+#: (ru_maxrss, cap at tiny / default / 2 mm x 3 layers: 4.1e3 / 4.4e4 / 1.5e5 points, 348 / 496
+#: / 954 MB) at 3.7 to 4.4 kB per point; the estimate takes 5 kB and a 400 MB base.
+MEMORY_BASE_BYTES = 400e6
+MEMORY_BYTES_PER_POINT = 5e3
+
+
+def estimate_memory(n_material_points: float) -> float:
+    """Estimated peak memory [bytes] of a run with ``n_material_points``."""
+    return MEMORY_BASE_BYTES + MEMORY_BYTES_PER_POINT * n_material_points
+
+
+def available_memory() -> float | None:
+    """Memory this process can still use [bytes]: the least of MemAvailable (/proc/meminfo), the
+    cgroup's limit less its use and RLIMIT_AS; None where none of them is known."""
+    known = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                known.append(float(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    for limit, usage in (("memory.max", "memory.current"),                 # cgroup v2
+                         ("memory/memory.limit_in_bytes", "memory/memory.usage_in_bytes")):
+        try:
+            text = (Path("/sys/fs/cgroup") / limit).read_text().strip()
+            if text != "max" and float(text) < 2**60:
+                known.append(float(text) - float((Path("/sys/fs/cgroup") / usage).read_text()))
+        except (OSError, ValueError):
+            pass
+    try:
+        import resource
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            known.append(float(soft))
+    except (ImportError, OSError, ValueError):
+        pass
+    return min(known) if known else None
+
+
+def check_memory(size: tuple[int, int] | None, what: str) -> None:
+    """Refuse (UserError, with the estimate) a run of ``size = (nodes, material points)`` that
+    would not fit in the memory available; ``what`` names the resolution in the message."""
+    if size is None:
+        return
+    n_nodes, n_points = size
+    need, have = estimate_memory(n_points), available_memory()
+    if have is not None and need > have:
+        raise UserError(f"{what} would make about {n_nodes:.3g} nodes and {n_points:.3g} material "
+                        f"points, which need about {_gigabytes(need)} of memory; this machine has "
+                        f"{_gigabytes(have)} available: choose a coarser resolution")
+
+
+def _gigabytes(n: float) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+# ------------------------------------------------------------------------------ running
+class Interrupted(KeyboardInterrupt):
+    """The run stopped on SIGINT or SIGTERM; ``checkpointed`` says whether the state at
+    ``time`` / ``step`` was saved (a stop between two steps) or the last checkpoint is kept."""
+
+    def __init__(self, signal_name: str, run_dir: Path, time: float | None = None,
+                 step: int | None = None, checkpointed: bool = False):
+        super().__init__(signal_name)
+        self.signal_name, self.run_dir = signal_name, run_dir
+        self.time, self.step, self.checkpointed = time, step, checkpointed
+
+
+def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = False,
+             resume: bool = False, progress: bool = True, resume_overrides: dict | None = None,
+             estimate_size=None) -> dict:
     """Run the case that ``build_case(config)`` builds; returns the summary (also in summary.json).
 
+    Bad input raises ``UserError`` before the run directory is created or touched: the
+    configuration is validated, the case built and its memory checked first
+    (``estimate_size(config) -> (nodes, material points)``, optional).  The run directory is
+    locked while the run goes on.
+
     ``resume=True`` continues the run in ``out_dir`` from its checkpoint with its recorded
-    configuration (``config`` then only supplies ``run.threads``).
+    configuration (``config`` is not used); ``resume_overrides`` may change ``[run]`` ``t_end_s``
+    (to a later end, or any end not before the checkpoint), ``frames`` (the number of frames
+    over the whole new run; by default the frame interval is kept), ``checkpoint_interval_s``
+    and ``threads``.  A run that has reached its end and written its summary is left as it is
+    (the summary is returned with ``"resumed": "already finished"``).
     """
-    out = Path(out_dir)
     if resume:
-        if not (out / CHECKPOINT).is_file():
-            raise UserError(f"cannot resume: {out / CHECKPOINT} does not exist")
-        threads = config["run"]["threads"]
-        config = configuration.validate(configuration.load_toml(out / CONFIG))
-        config["run"]["threads"] = threads
-    else:
-        out = prepare_run_dir(out, overwrite)
-        with atomic_write(out / CONFIG, "w") as handle:
-            handle.write(configuration.to_toml(config))
-    setup_run_log(out)
-    log.info("pyotm %s: %s %s", __version__, "resuming" if resume else "starting", out)
+        return _resume(build_case, Path(out_dir), resume_overrides or {}, progress)
+    if estimate_size is not None:
+        check_memory(estimate_size(config), _resolution_text(config))
     case = build_case(config)
-    threads = config["run"]["threads"]
-    sim = Simulation(case.problem, threads=threads)
-    if resume:
+    run_dir = open_run_dir(out_dir, overwrite=overwrite, outputs=run_outputs(case.name))
+    with run_dir:
+        out = run_dir.path
+        with _logged_errors(out, setup=True):
+            with atomic_write(out / CONFIG, "w") as handle:
+                handle.write(configuration.to_toml(config))
+            log.info("pyotm %s: starting %s", __version__, out)
+            sim = Simulation(case.problem, threads=config["run"]["threads"])
+            return _time_loop(sim, case, config, out, None, progress)
+
+
+def _resolution_text(config: dict) -> str:
+    res = config.get("resolution", {})
+    if res.get("spacing_m") is not None and res.get("layers") is not None:
+        return f"a spacing of {res['spacing_m'] * 1e3:g} mm with {res['layers']} layer(s)"
+    return f"the {res.get('preset')!r} resolution"
+
+
+def _resume(build_case, out: Path, overrides: dict, progress: bool) -> dict:
+    out = out.absolute()
+    for name in (CONFIG, CHECKPOINT):
+        if not (out / name).is_file():
+            raise UserError(f"cannot resume: {out / name} does not exist")
+    name = configuration.load_toml(out / CONFIG)["case"]["name"]
+    run_dir = open_run_dir(out, resume=True, outputs=run_outputs(str(name)))
+    with run_dir, _logged_errors(out, setup=True):
+        recorded = configuration.validate(configuration.load_toml(out / CONFIG))
         nodes, mp, t, step, extra = load_checkpoint(out / CHECKPOINT)
+        record = extra.pop(RUN_RECORD, None) or {}
+        _check_same_run(recorded, record.get("config"), out)
+        config = _resumed_config(recorded, overrides, t)
+        summary = _read_summary(out)
+        if _reached(t, config) and summary.get("status") == "finished" \
+                and summary.get("t_end_s") == t:
+            if overrides.get("frames") is not None:
+                raise UserError(f"the run in {out} is finished (t = {t:.6g} s): the number of "
+                                f"frames applies to the frames still to come; give a later end "
+                                f"time to continue it")
+            log.info("resume: the run is finished at t = %.6e s; nothing to do", t)
+            summary["resumed"] = "already finished"
+            return summary
+        case = build_case(config)
+        if (len(nodes), len(mp)) != (len(case.problem.nodes), len(case.problem.material_points)):
+            raise UserError(f"checkpoint {out / CHECKPOINT} holds {len(nodes)} nodes and {len(mp)} "
+                            f"material points, but {out / CONFIG} makes {len(case.problem.nodes)} "
+                            f"and {len(case.problem.material_points)}: config.toml was changed "
+                            f"after the run started")
+        if config != recorded:
+            with atomic_write(out / CONFIG, "w") as handle:
+                handle.write(configuration.to_toml(config))
+        log.info("pyotm %s: resuming %s", __version__, out)
+        sim = Simulation(case.problem, threads=config["run"]["threads"])
         sim.restore(nodes, mp, t, step, extra)
-        log.info("resumed at step %d, t = %.6e s", step, t)
-    return _time_loop(sim, case, config, out, resume, progress)
+        log.info("resumed at step %d, t = %.6e s (t_end = %.6e s, %d frames)", step, t,
+                 config["run"]["t_end_s"], config["run"]["frames"])
+        return _time_loop(sim, case, config, out, record, progress)
 
 
-def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bool, progress: bool) -> dict:
+def _check_same_run(recorded: dict, at_checkpoint: dict | None, out: Path) -> None:
+    """The configuration of ``config.toml`` is the one the checkpoint was computed with, except
+    for the [run] keys a resume may change."""
+    if at_checkpoint is None:  # a checkpoint of an older pyotm: the sizes are checked instead
+        return
+    for section in sorted(set(recorded) | set(at_checkpoint)):
+        a, b = at_checkpoint.get(section, {}), recorded.get(section, {})
+        for key in sorted(set(a) | set(b)):
+            if section == "run" and key in RESUMABLE:
+                continue
+            if a.get(key) != b.get(key):
+                raise UserError(f"cannot resume: {out / CONFIG} has [{section}] {key} = "
+                                f"{b.get(key)!r} but the checkpoint was computed with "
+                                f"{a.get(key)!r}; restore config.toml, or start a new run")
+
+
+def _resumed_config(recorded: dict, overrides: dict, t: float) -> dict:
+    """The recorded configuration with the [run] overrides of a resume, validated."""
+    config = configuration.merge(recorded, {"run": {k: v for k, v in overrides.items()
+                                                    if v is not None}}, "resume")
+    run = config["run"]
+    if overrides.get("t_end_s") is not None and overrides.get("frames") is None:
+        # keep the frame interval of the recorded run
+        interval = recorded["run"]["t_end_s"] / recorded["run"]["frames"]
+        run["frames"] = max(1, min(configuration.MAX_FRAMES, round(run["t_end_s"] / interval)))
+    configuration.validate(config)
+    if run["t_end_s"] < t * (1 - _TIME_TOL):
+        raise configuration.ParameterError(
+            "run", "t_end_s", run["t_end_s"], f"at least the time of the checkpoint, {t!r} s")
+    return config
+
+
+def _reached(t: float, config: dict) -> bool:
+    return t >= config["run"]["t_end_s"] * (1 - _TIME_TOL)
+
+
+def _read_summary(out: Path) -> dict:
+    try:
+        summary = json.loads((out / SUMMARY).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return summary if isinstance(summary, dict) else {}
+
+
+@contextlib.contextmanager
+def _logged_errors(out: Path, setup: bool):
+    """Write the cause of a run that stops into run.log (``setup``: open the log first); an
+    OSError (disk full, read-only) becomes a one-line UserError."""
+    if setup:
+        setup_run_log(out)
+    try:
+        yield
+    except SimulationError:
+        raise  # logged where it happens, with what is kept
+    except Interrupted as stop:
+        log.warning("stopped by %s%s; resume with: pyotm run --resume %s", stop.signal_name,
+                    f" at t = {stop.time:.6e} s, step {stop.step}, checkpoint written"
+                    if stop.checkpointed else "; the last checkpoint is kept", out)
+        raise
+    except KeyboardInterrupt:
+        log.warning("interrupted; the last checkpoint is kept; resume with: pyotm run --resume %s",
+                    out)
+        raise
+    except UserError as error:
+        log.error("%s", error)
+        raise
+    except OSError as error:
+        converted = output_error(error)
+        log.error("%s", converted)
+        raise converted from None
+    finally:
+        close_run_log()
+
+
+class _StopRequest:
+    """SIGINT and SIGTERM while the time loop runs: the first one asks the loop to stop after
+    the step in progress (and to checkpoint); a second one interrupts at once."""
+
+    def __init__(self):
+        self.signal_name = None
+        self._previous = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for number in (signal.SIGINT, signal.SIGTERM):
+                self._previous[number] = signal.signal(number, self._handle)
+        return self
+
+    def _handle(self, number, frame):
+        if self.signal_name is not None:
+            raise Interrupted(signal.Signals(number).name, Path())
+        self.signal_name = signal.Signals(number).name
+
+    def __exit__(self, *exc):
+        for number, handler in self._previous.items():
+            signal.signal(number, handler)
+
+
+def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, record: dict | None,
+               progress: bool) -> dict:
+    """Advance ``sim`` to t_end with its outputs; ``record`` is the run record of the checkpoint
+    it was restored from (None: a new run at t = 0)."""
+    resumed = record is not None
     t_end = config["run"]["t_end_s"]
     frame_times = np.linspace(0.0, t_end, config["run"]["frames"] + 1)
     start_time = sim.time if resumed else None
@@ -132,53 +377,66 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
     energies = CsvSeries(out / "energies.csv", ENERGY_COLUMNS,
                          resume_from=None if start_time is None else np.nextafter(start_time, -1.0))
     erosion = CsvSeries(out / "erosion.csv", EROSION_COLUMNS, resume_from=start_time)
-    frames = FrameWriter(out, case.name, resume_from=start_time)
-    next_frame = int(np.searchsorted(frame_times, sim.time, side="right")) if resumed else 0
-    started = wall_clock.perf_counter()
-    last_checkpoint = started
-    steps_at_start = sim.step_count
+    # the last frame (with the fragments) is written after the final checkpoint: a resume from
+    # that checkpoint writes it again
+    frames = FrameWriter(out, case.name, resume_from=None if start_time is None else
+                         (np.nextafter(start_time, -1.0) if _reached(start_time, config)
+                          else start_time))
+    next_frame = (int(np.count_nonzero(frame_times * (1 - _TIME_TOL) <= sim.time))
+                  if resumed else 0)
+    accounting = _Accounting(sim, record)
+    last_checkpoint = wall_clock.perf_counter()
     bar = _progress_bar(progress, t_end, sim.time)
     status, error = "finished", None
     witness_lost = False
     try:
-        if not resumed:
-            erosion.append(erosion_row(sim))
-            _write_frame(sim, case, frames)
-            next_frame = 1
-            _checkpoint(sim, out)
-        while sim.time < t_end * (1 - 1e-12):
-            t_before = sim.time
-            sim.step()
-            v_mid = witness_velocity(sim, case)
-            if np.isnan(v_mid) and not witness_lost:
-                witness_lost = True
-                log.warning("no mass is left on the witness nodes at t = %.3e s: their material "
-                            "has been eroded and discarded; velocity.csv records NaN from now on",
-                            sim.time)
-            velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": v_mid})
-            energies.append(energy_row(sim))
-            fractions = erosion_row(sim)
-            erosion.append(fractions)
-            if next_frame < len(frame_times) and sim.time >= frame_times[next_frame] * (1 - 1e-12):
-                if sim.time < t_end * (1 - 1e-12):  # the last frame, with fragments, comes below
-                    _write_frame(sim, case, frames)
-                next_frame += 1
-                _checkpoint(sim, out)
-                last_checkpoint = wall_clock.perf_counter()
-            elif wall_clock.perf_counter() - last_checkpoint > config["run"]["checkpoint_interval_s"]:
-                _checkpoint(sim, out)
-                last_checkpoint = wall_clock.perf_counter()
-            bar.update(min(sim.time, t_end) - min(t_before, t_end))  # the last step overshoots
-            bar.set_postfix_str(f"step {sim.step_count}, eroded {fractions['eroded_mass_fraction']:.1%}")
+        with _StopRequest() as stop:
+            if not resumed:
+                erosion.append(erosion_row(sim))
+                _write_frame(sim, case, frames)
+                next_frame = 1
+                _checkpoint(sim, out, accounting, config)
+            while sim.time < t_end * (1 - _TIME_TOL):
+                t_before = sim.time
+                sim.step()
+                v_mid = witness_velocity(sim, case)
+                if np.isnan(v_mid) and not witness_lost:
+                    witness_lost = True
+                    log.warning("no mass is left on the witness nodes at t = %.3e s: their "
+                                "material has been eroded and discarded; velocity.csv records "
+                                "NaN from now on", sim.time)
+                velocity.append({"t_s": 0.5 * (t_before + sim.time), "v_mid_m_per_s": v_mid})
+                energies.append(energy_row(sim))
+                fractions = erosion_row(sim)
+                erosion.append(fractions)
+                if next_frame < len(frame_times) and \
+                        sim.time >= frame_times[next_frame] * (1 - _TIME_TOL):
+                    if sim.time < t_end * (1 - _TIME_TOL):  # the last frame comes below
+                        _write_frame(sim, case, frames)
+                    next_frame += 1
+                    _checkpoint(sim, out, accounting, config)
+                    last_checkpoint = wall_clock.perf_counter()
+                elif (wall_clock.perf_counter() - last_checkpoint
+                      > config["run"]["checkpoint_interval_s"]) or stop.signal_name:
+                    _checkpoint(sim, out, accounting, config)
+                    last_checkpoint = wall_clock.perf_counter()
+                if stop.signal_name and sim.time < t_end * (1 - _TIME_TOL):
+                    raise Interrupted(stop.signal_name, out, sim.time, sim.step_count, True)
+                bar.update(min(sim.time, t_end) - min(t_before, t_end))  # the last step overshoots
+                bar.set_postfix_str(f"step {sim.step_count}, "
+                                    f"eroded {fractions['eroded_mass_fraction']:.1%}")
     except SimulationError as exc:
         status, error = "failed", str(exc)
         log.error("simulation stopped: %s; the last good checkpoint and frames are kept", exc)
+    except Interrupted as stop:
+        stop.run_dir = out
+        raise
     finally:
         bar.close()
         velocity.close()
         energies.close()
         erosion.close()
-    wall = wall_clock.perf_counter() - started
+    totals = accounting.totals()
     if status == "failed":  # the state in memory is the broken one: use the last good one
         _, mp, _, _, _ = load_checkpoint(out / CHECKPOINT)
     else:
@@ -186,11 +444,43 @@ def _time_loop(sim: Simulation, case: Case, config: dict, out: Path, resumed: bo
     fragments = find_fragments(mp.x, mp.volume, mp.failed)
     if status == "finished":
         _write_frame(sim, case, frames, fragment_id=fragments.labels)
-    summary = _summarise(sim, case, config, out, status, error, wall,
-                         sim.step_count - steps_at_start, fragments)
+    summary = _summarise(sim, case, config, out, status, error, totals, fragments)
     if status == "failed":
         raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
     return summary
+
+
+class _Accounting:
+    """Wall time, phase times and neighbour-list counters of a run over all its parts: what the
+    checkpoint it was resumed from recorded, plus this process's share since."""
+
+    def __init__(self, sim: Simulation, record: dict | None):
+        self.sim = sim
+        self.base = self.from_record(record)
+        self.started = wall_clock.perf_counter()
+
+    @staticmethod
+    def from_record(record: dict | None) -> dict:
+        record = record or {}
+        return {"wall_time_s": float(record.get("wall_time_s", 0.0)),
+                "phase_seconds": dict(record.get("phase_seconds", {})),
+                "neighbour_list_builds": int(record.get("neighbour_list_builds", 0)),
+                "neighbour_list_checks": int(record.get("neighbour_list_checks", 0)),
+                "epsilon_list_builds": record.get("epsilon_list_builds", 0)}
+
+    def totals(self) -> dict:
+        sim = self.sim
+        phases = dict(self.base["phase_seconds"])
+        for phase, seconds in sim.timings.items():
+            phases[phase] = phases.get(phase, 0.0) + seconds
+        erosion = sim.problem.erosion
+        return {"wall_time_s": self.base["wall_time_s"] + wall_clock.perf_counter() - self.started,
+                "phase_seconds": phases,
+                "neighbour_list_builds": self.base["neighbour_list_builds"] + sim.neighbourhoods.builds,
+                "neighbour_list_checks": self.base["neighbour_list_checks"] + sim.neighbourhoods.checks,
+                "epsilon_list_builds": (None if erosion is None else
+                                        (self.base["epsilon_list_builds"] or 0)
+                                        + erosion.neighbours.builds)}
 
 
 def _progress_bar(enabled: bool, t_end: float, t_start: float):
@@ -209,18 +499,25 @@ def _write_frame(sim: Simulation, case: Case, frames: FrameWriter, fragment_id=N
     frames.write(sim.time, sim.material_points, fields, sim.nodes, node_fields(sim.nodes))
 
 
-def _checkpoint(sim: Simulation, out: Path) -> None:
+def _checkpoint(sim: Simulation, out: Path, accounting: _Accounting, config: dict) -> None:
+    """The state after the last step, with the run record: the configuration it was computed
+    with and the run's accounting up to now."""
+    record = {"config": config, **accounting.totals()}
     save_checkpoint(out / CHECKPOINT, nodes=sim.nodes, material_points=sim.material_points,
-                    time=sim.time, step=sim.step_count, extra=sim.solver_state())
+                    time=sim.time, step=sim.step_count,
+                    extra={**sim.solver_state(), RUN_RECORD: record})
 
 
-def _summarise(sim, case, config, out, status, error, wall, steps, fragments) -> dict:
+def _summarise(sim, case, config, out, status, error, totals, fragments) -> dict:
     mp = sim.material_points
-    fragments.table(out / "fragments.csv")
+    with atomic_write(out / "fragments.csv", "w", encoding="utf-8") as handle:
+        handle.write(fragments.table())
     stats = fragments.statistics()
     fractions = erosion_row(sim)
     rows = read_csv_series(out / "velocity.csv")["v_mid_m_per_s"]
     finite = rows[np.isfinite(rows)]
+    drive_work = read_csv_series(out / "energies.csv")["drive_work_J"]
+    wall = totals["wall_time_s"]
     summary = {
         "status": status, "error": error,
         "v_mid_final_m_per_s": float(finite[-1]) if len(finite) else None,
@@ -234,21 +531,21 @@ def _summarise(sim, case, config, out, status, error, wall, steps, fragments) ->
                                               for n in REPORTED_MIN_POINTS},
         "eroded_mass_fraction": fractions["eroded_mass_fraction"],
         "discarded_mass_fraction": fractions["discarded_mass_fraction"],
-        "drive_work_J": sim.energies.get("external_work", 0.0),
+        "drive_work_J": float(drive_work[-1]) if len(drive_work) else 0.0,
         "explosive_energy_J": getattr(case.audit, "explosive_energy", None),
         "n_nodes": len(sim.nodes), "n_material_points": len(mp),
         "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": wall,
-        "mp_steps_per_s": len(mp) * steps / wall if wall > 0 else None,
+        "mp_steps_per_s": len(mp) * sim.step_count / wall if wall > 0 else None,
         "threads": sim.threads, "pyotm_version": __version__,
-        "phase_seconds": dict(sim.timings),
-        "neighbour_list_builds": sim.neighbourhoods.builds,
-        "neighbour_list_checks": sim.neighbourhoods.checks,
-        "epsilon_list_builds": (sim.problem.erosion.neighbours.builds
-                                if sim.problem.erosion is not None else None),
+        "phase_seconds": totals["phase_seconds"],
+        "neighbour_list_builds": totals["neighbour_list_builds"],
+        "neighbour_list_checks": totals["neighbour_list_checks"],
+        "epsilon_list_builds": totals["epsilon_list_builds"],
         "reference": case.reference, "parameters": {"config": config, **case.parameters},
     }
-    with atomic_write(out / "summary.json", "w") as handle:
-        json.dump(summary, handle, indent=2, default=_json_default)
+    with atomic_write(out / SUMMARY, "w") as handle:
+        json.dump(_finite_or_none(summary), handle, indent=2, default=_json_default,
+                  allow_nan=False)
     report.make_report(out)
     log.info("run %s: %s", status, json.dumps({k: summary[k] for k in
                                                 ("v_mid_final_m_per_s", "fragment_radius_mean_mm",
@@ -262,6 +559,17 @@ def _fragment_statistics_mm(fragments, min_points: int) -> dict:
     return {"fragments": stats["fragments"],
             **{f"{key}_mm": stats[key] * 1e3
                for key in ("disk_radius_mean", "disk_radius_std", "disk_radius_volume_weighted_mean")}}
+
+
+def _finite_or_none(value):
+    """``value`` with every NaN or infinite float replaced by None (JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {k: _finite_or_none(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite_or_none(v) for v in value]
+    if isinstance(value, (float, np.floating)) and not np.isfinite(value):
+        return None
+    return value
 
 
 def _json_default(value):
