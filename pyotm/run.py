@@ -292,7 +292,7 @@ def _resumed_config(recorded: dict, overrides: dict, t: float) -> dict:
         interval = recorded["run"]["t_end_s"] / recorded["run"]["frames"]
         run["frames"] = max(1, min(configuration.MAX_FRAMES, round(run["t_end_s"] / interval)))
     configuration.validate(config)
-    if run["t_end_s"] < t * (1 - _TIME_TOL):
+    if overrides.get("t_end_s") is not None and run["t_end_s"] < t * (1 - _TIME_TOL):
         raise configuration.ParameterError(
             "run", "t_end_s", run["t_end_s"], f"at least the time of the checkpoint, {t!r} s")
     return config

@@ -2,13 +2,15 @@
 bookkeeping, resume after a kill, and the command line's handling of bad input."""
 
 import json
+import shutil
+import time
 
 import numpy as np
 import pytest
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
-from pyotm import cli, config as configuration
+from pyotm import cli, config as configuration, run as pyotm_run
 from pyotm.cases.cap_problem import build, calibrated_c
 from pyotm.drive import CALIBRATED_C
 from pyotm.cases.cap_zones import ZONE_EDGES_M, erosion_by_zone, fragments_by_zone, reference_radius
@@ -16,6 +18,7 @@ from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
 from pyotm.output.vtk import read_pvd
 from pyotm.output.series import read_csv_series
+from pyotm import report
 from pyotm.report import energy_balance_error
 from pyotm.solver import Simulation
 
@@ -122,10 +125,29 @@ def test_erosion_history_ends_at_the_final_mass_fractions(tiny_run):
     assert (tiny_run / "erosion.png").is_file()
 
 
-def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path, monkeypatch):
+@pytest.fixture(scope="module")
+def whole_8us(tmp_path_factory):
+    """An uninterrupted tiny run to 8 us with 4 frames."""
+    out = tmp_path_factory.mktemp("whole") / "run"
+    assert cli.main([*TINY, "--t-end", "8", "--frames", "4", "--out", str(out)]) == 0
+    return out
+
+
+def same_results(a, b, names=("velocity.csv", "energies.csv", "erosion.csv", "fragments.csv")):
+    """Two run directories hold the same state and series, bit for bit."""
+    x, y = load_checkpoint(a / "checkpoint.npz"), load_checkpoint(b / "checkpoint.npz")
+    assert x[2] == y[2] and x[3] == y[3]  # time, step
+    for field in ("x", "v", "mass"):
+        np.testing.assert_array_equal(getattr(x[0], field), getattr(y[0], field))
+    for field in ("x", "F", "stress", "failed", "volume"):
+        np.testing.assert_array_equal(getattr(x[1], field), getattr(y[1], field))
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path, monkeypatch, whole_8us):
     args = [*TINY, "--t-end", "8", "--frames", "4"]
-    whole, killed = tmp_path / "whole", tmp_path / "killed"
-    assert cli.main([*args, "--out", str(whole)]) == 0
+    whole, killed = whole_8us, tmp_path / "killed"
     step = Simulation.step
 
     def dies_at_step_30(self, dt=None):
@@ -137,18 +159,73 @@ def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path, monkeypatc
     assert cli.main([*args, "--out", str(killed)]) == 130
     monkeypatch.setattr(Simulation, "step", step)
     assert not (killed / "summary.json").exists()
+    record = load_checkpoint(killed / "checkpoint.npz")[4]["run_record"]
     assert cli.main(["run", "--resume", str(killed), "--quiet"]) == 0
-    a, b = load_checkpoint(whole / "checkpoint.npz"), load_checkpoint(killed / "checkpoint.npz")
-    assert a[2] == b[2] and a[3] == b[3]  # time, step
-    np.testing.assert_array_equal(a[0].x, b[0].x)
-    np.testing.assert_array_equal(a[1].F, b[1].F)
-    np.testing.assert_array_equal(a[1].failed, b[1].failed)
-    for name in ("velocity.csv", "energies.csv", "fragments.csv"):
-        assert (whole / name).read_text() == (killed / name).read_text(), name
+    same_results(whole, killed)
+    # the accounting covers the whole run, as n_steps does: the part before the checkpoint too
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (whole, killed))
+    assert a["n_steps"] == b["n_steps"] and a["drive_work_J"] == b["drive_work_J"]
+    assert b["wall_time_s"] > record["wall_time_s"] > 0
+    assert b["neighbour_list_builds"] >= a["neighbour_list_builds"]
+    assert b["epsilon_list_builds"] >= a["epsilon_list_builds"]
+    for phase, seconds in record["phase_seconds"].items():
+        assert b["phase_seconds"][phase] > seconds
+    assert b["mp_steps_per_s"] == pytest.approx(b["n_material_points"] * b["n_steps"]
+                                                / b["wall_time_s"])
+
+
+def test_resume_to_a_later_end_continues_the_run(tmp_path, whole_8us, capsys):
+    """A finished run at 4 us resumed with --t-end 8 is the 8 us run: same steps, series and
+    frame times (the frame interval is kept); --frames alone on a finished run, or options that
+    the run's config.toml records, are refused in one line."""
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--t-end", "4", "--frames", "2", "--out", str(out)]) == 0
+    for argv, message in ((["--frames", "30"], "frames still to come"),
+                          (["--drive", "paper-literal"], "--drive cannot be used with --resume"),
+                          (["--t-end", "1"], "--t-end 1 µs is not valid: it must be at least the "
+                                             "time of the checkpoint")):
+        capsys.readouterr()
+        assert cli.main(["run", "--resume", str(out), "--quiet", *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and len(err.strip().splitlines()) == 1, err
+    assert cli.main(["run", "--resume", str(out), "--quiet", "--t-end", "8"]) == 0
+    same_results(whole_8us, out)
+    times = lambda d: sorted({t for t, _, _ in read_pvd(d / "cap.pvd")})  # noqa: E731
+    assert times(out) == times(whole_8us)
+    assert configuration.load_toml(out / "config.toml")["run"]["t_end_s"] == 8e-6
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (whole_8us, out))
+    assert a["n_steps"] == b["n_steps"] and a["drive_work_J"] == b["drive_work_J"]
+
+
+def test_resume_of_a_finished_run_changes_nothing(tiny_run, capsys):
+    """Not a rewritten summary.json (drive work 0, wall time ~0), not a second last frame."""
+    before = {p: p.read_bytes() for p in tiny_run.rglob("*")
+              if p.is_file() and p.name not in ("run.log", ".pyotm-files")}
+    assert cli.main(["run", "--resume", str(tiny_run), "--quiet"]) == 0
+    assert "already finished" in capsys.readouterr().out
+    assert {p: p.read_bytes() for p in tiny_run.rglob("*")
+            if p.is_file() and p.name not in ("run.log", ".pyotm-files")} == before
+
+
+def test_resume_finishes_a_run_killed_after_its_last_step(tmp_path, whole_8us):
+    """Killed while writing its fragments and summary: the resume writes them, and the last
+    frame once."""
+    out = tmp_path / "run"
+    shutil.copytree(whole_8us, out)
+    (out / "summary.json").unlink()
+    assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
+    assert read_pvd(out / "cap.pvd") == read_pvd(whole_8us / "cap.pvd")
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (whole_8us, out))
+    assert a["drive_work_J"] == b["drive_work_J"] > 0 and a["n_steps"] == b["n_steps"]
+    assert b["wall_time_s"] >= a["wall_time_s"] * 0.9 and b["mp_steps_per_s"] < 2 * a["mp_steps_per_s"]
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--t-end", "-5"], "--t-end -5 µs is not valid: it must be > 0"),
+    (["--t-end", "-5"], "--t-end -5 µs is not valid: it must be > 0 µs"),
+    (["--t-end", "inf"], "--t-end inf µs is not valid: it must be a finite number"),
+    (["--t-end", "nan"], "--t-end nan µs is not valid: it must be a finite number"),
+    (["--spacing", "inf", "--layers", "1"], "--spacing inf mm is not valid"),
+    (["--frames", "0"], "--frames 0 is not valid: it must be an integer in [1, 100000]"),
     (["--spacing", "0", "--layers", "1"], "--spacing 0 mm is not valid"),
     (["--spacing", "3"], "give --spacing and --layers together"),
     (["--threads", "0"], "--threads 0 is not valid"),
@@ -222,3 +299,162 @@ def test_the_cap_takes_its_resolutions_c_unless_c_is_given():
     assert drive({"drive": {"c": 300.0}}) == (300.0, "given")
     with pytest.warns(UserWarning, match="EXCEEDS THE CHARGE'S ENERGY"):
         assert drive({"drive": {"mode": "paper-literal"}}) == (120.0, None)
+
+
+def one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+def test_overwrite_keeps_the_users_own_files(tmp_path, capsys):
+    """--overwrite deletes what pyotm wrote, not the user's *.csv, *.png, *.vtu, *.pvd; and
+    `--out . --overwrite` in a folder of the user's files deletes none of them."""
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--t-end", "0.3", "--frames", "1", "--out", str(out)]) == 0
+    mine = {"my_measurements.csv": "t,v\n", "photo_of_setup.png": "png", "scan.vtu": "vtu",
+            "scan.pvd": "pvd", "frames/my_movie.mp4": "mp4", "notes.txt": "n"}
+    for name, text in mine.items():
+        (out / name).write_text(text)
+    assert cli.main([*TINY, "--t-end", "0.3", "--frames", "1", "--out", str(out), "--overwrite"]) == 0
+    for name, text in mine.items():
+        assert (out / name).read_text() == text, name
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    for name in ("a.csv", "b.png"):
+        (folder / name).write_text(name)
+    (folder / "velocity.csv").write_text("my own velocity.csv")
+    capsys.readouterr()
+    assert cli.main([*TINY, "--t-end", "0.3", "--out", str(folder), "--overwrite"]) == 2
+    assert "velocity.csv, which pyotm has no record of writing" in one_line(capsys)
+    (folder / "velocity.csv").unlink()
+    assert cli.main([*TINY, "--t-end", "0.3", "--frames", "1", "--out", str(folder),
+                     "--overwrite"]) == 0
+    assert (folder / "a.csv").read_text() == "a.csv" and (folder / "b.png").read_text() == "b.png"
+
+
+@pytest.mark.parametrize("config_text, message", [
+    ("[material]\nE = -1.0\n", "E = -1.0"),
+    ("[material]\nsigma_y = 0.0\n", "sigma_y"),
+    ("[geometry]\nin_plane_radius_m = 0.5\n", "in_plane_radius"),
+    ("[resolution]\npreset = \"huge\"\n", "huge"),
+    ("[drive]\nsurface = \"front\"\n", "front"),
+    ("[drive]\nT_p = -1.0\n", "T_p"),
+    ("[solver]\ncfl = 2.0\n", "cfl"),
+])
+def test_bad_input_leaves_nothing_in_the_run_directory(config_text, message, tmp_path, capsys):
+    """The case is built before the run directory is touched: a bad material, geometry, preset,
+    drive or solver value leaves no config.toml or run.log, so the corrected rerun needs no
+    --overwrite."""
+    config = tmp_path / "c.toml"
+    config.write_text(f"[resolution]\npreset = \"tiny\"\n{config_text}".replace(
+        "[resolution]\npreset = \"tiny\"\n[resolution]\n", "[resolution]\n"))
+    (tmp_path / "empty").mkdir()
+    for out in (tmp_path / "new", tmp_path / "empty"):
+        assert cli.main(["run", "cap", "--quiet", "--config", str(config), "--out", str(out)]) == 2
+        assert message in one_line(capsys)
+    assert not (tmp_path / "new").exists() and not any((tmp_path / "empty").iterdir())
+
+
+def test_one_line_for_paths_that_cannot_be_run_directories(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    assert cli.main([*TINY, "--out", str(tmp_path / "file" / "run")]) == 2
+    assert "is a file, not a directory" in one_line(capsys)
+    assert cli.main([*TINY, "--out", str(tmp_path / "file")]) == 2
+    assert "not a directory" in one_line(capsys)
+    assert cli.main([*TINY, "--config", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "Is a directory" in one_line(capsys)
+    assert (tmp_path / "file").read_text() == "x" and not (tmp_path / "r").exists()
+
+
+def test_config_edited_after_the_checkpoint_is_refused_on_resume(tmp_path, capsys):
+    """A config.toml that no longer matches the checkpoint: one line naming the parameter, also
+    written to run.log; nothing else changes."""
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--t-end", "0.3", "--frames", "1", "--out", str(out)]) == 0
+    (out / "summary.json").unlink()  # as if killed at the end
+    text = (out / "config.toml").read_text()
+    for edited, message in ((text.replace('[material]\n', '[material]\nsigma_y = 3e8\n'),
+                             "[material] sigma_y = 300000000.0 but the checkpoint was computed "
+                             "with None"),
+                            (text.replace('preset = "tiny"', 'preset = "default"'),
+                             "[resolution] preset = 'default'")):
+        (out / "config.toml").write_text(edited)
+        checkpoint = (out / "checkpoint.npz").read_bytes()
+        assert cli.main(["run", "--resume", str(out), "--quiet"]) == 2
+        assert message in one_line(capsys)
+        assert message in (out / "run.log").read_text()
+        assert (out / "checkpoint.npz").read_bytes() == checkpoint
+    assert not (out / "summary.json").exists()
+
+
+def test_report_of_a_corrupt_run_directory_gives_one_line(tiny_run, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(tiny_run, run)
+    (run / "summary.json").write_text('{"status": "finished", "n_ste')
+    assert cli.main(["report", str(run)]) == 2
+    assert "summary.json" in one_line(capsys)
+    (run / "summary.json").unlink()
+    with open(run / "velocity.csv", "a") as f:
+        f.write("4.1e-05,17")  # a row cut short: left out
+    assert cli.main(["report", str(run)]) == 0
+    capsys.readouterr()
+    text = (run / "velocity.csv").read_bytes().replace(b"\r\n", b"\r\n1.0\r\n", 1)
+    (run / "velocity.csv").write_bytes(text)  # a malformed row in the middle
+    assert cli.main(["report", str(run)]) == 2
+    assert "velocity.csv', line 2" in one_line(capsys)
+
+
+def test_report_of_empty_fragment_classes_and_whole_counts(tmp_path, monkeypatch):
+    """No "nan +- nan mm" for a class without fragments; the histogram's count axis has whole
+    numbers."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "velocity.csv").write_text("t_s,v_mid_m_per_s\r\n0.0,0.0\r\n1e-6,10.0\r\n")
+    (run / "fragments.csv").write_text(
+        "fragment,n_points,volume_m3,thickness_m,disk_radius_m,centroid_x_m,centroid_y_m,"
+        "centroid_z_m\n0,3,1e-9,1e-3,1e-3,0,0,0\n1,4,2e-9,1e-3,1.5e-3,0,0,0\n")
+    figures = []
+    monkeypatch.setattr(report, "_save", lambda fig, path: figures.append((path.name, fig)))
+    text = report.make_report(run).read_text()
+    assert "nan" not in text
+    assert "fragments of >= 10 points: 0\n" in text and "fragments of >= 100 points: 0\n" in text
+    assert "fragments of >= 2 points: 2, disk radius 1.25 +- 0.25 mm" in text
+    fig = dict(figures)["fragments.png"]
+    ticks = fig.axes[0].get_yticks()
+    assert len(ticks) >= 2 and np.all(ticks == np.round(ticks))
+
+
+def test_a_run_too_big_for_the_memory_is_refused_before_it_is_built(tmp_path, capsys, monkeypatch):
+    """--spacing 0.05 mm: about 8e7 points; refused at once, with the estimate, instead of a
+    69-line QhullError after minutes."""
+    started = time.perf_counter()
+    assert cli.main(["run", "cap", "--quiet", "--spacing", "0.05", "--layers", "1",
+                     "--out", str(tmp_path / "big")]) == 2
+    err = one_line(capsys)
+    assert time.perf_counter() - started < 10
+    assert "7.96e+07 material points" in err and "GB of memory" in err and "available" in err
+    assert not (tmp_path / "big").exists()
+    monkeypatch.setattr(pyotm_run, "available_memory", lambda: 0.3e9)
+    assert cli.main([*TINY, "--out", str(tmp_path / "small")]) == 2
+    assert "need about 0.42 GB of memory; this machine has 0.3 GB" in one_line(capsys)
+    monkeypatch.setattr(pyotm_run, "available_memory", lambda: None)  # not known: not refused
+    pyotm_run.check_memory((1e9, 1e10), "test")
+
+
+@pytest.mark.parametrize("resolution", [{"preset": "tiny"}, {"preset": "default"},
+                                        {"spacing_m": 5e-3, "layers": 3},
+                                        {"spacing_m": 2.5e-3, "layers": 1}])
+def test_the_size_estimate_is_the_size_of_the_built_cap(resolution):
+    from pyotm.cases.spherical_cap import CapGeometry
+
+    config = configuration.validate(configuration.merge(
+        configuration.defaults(), {"resolution": resolution}, "test"))
+    nodes, points = cli.cap_size(config)
+    g = config["geometry"]
+    disc = CapGeometry(radius_of_curvature=g["radius_of_curvature_m"],
+                       in_plane_radius=g["in_plane_radius_m"], thickness=g["thickness_m"],
+                       surface=g["surface"]).build(
+        resolution.get("preset"), spacing=resolution.get("spacing_m"), layers=resolution.get("layers"))
+    assert nodes == pytest.approx(len(disc.nodes), rel=0.03)
+    assert points == pytest.approx(len(disc.material_points), rel=0.03)

@@ -134,3 +134,17 @@ def test_wrong_version_and_unstorable_extra(tmp_path):
         save_checkpoint(tmp_path / "d.npz", nodes=nodes, material_points=mp, time=0.0, step=1,
                         extra={"f": object()})
     assert not (tmp_path / "d.npz").exists()
+
+
+def test_random_bytes_and_empty_file_are_named_as_not_a_checkpoint(tmp_path):
+    """np.load takes bytes that are not a zip archive for a pickle; the message says what the
+    file is not, and nothing about pickles."""
+    rng = np.random.default_rng(3)
+    (tmp_path / "random.npz").write_bytes(rng.integers(0, 256, 4096, dtype=np.uint8).tobytes())
+    (tmp_path / "empty.npz").write_bytes(b"")
+    np.save(tmp_path / "array.npy", np.zeros(3))
+    for name in ("random.npz", "empty.npz", "array.npy"):
+        with pytest.raises(CheckpointError, match=rf"{name}' is not a pyotm checkpoint: it is not an "
+                                                  r"\.npz \(zip\) archive") as info:
+            load_checkpoint(tmp_path / name)
+        assert "pickle" not in str(info.value)

@@ -242,3 +242,17 @@ def test_csv_series_resume_needs_the_same_header(tmp_path):
         CsvSeries(path, ["t_s", "u_m_per_s"], resume_from=0.0)
     with pytest.raises(UserError, match="not found"):
         CsvSeries(tmp_path / "missing.csv", ["t_s"], resume_from=0.0)
+
+
+def test_reading_a_series_with_a_row_cut_short_or_corrupt(tmp_path):
+    """A last row without its line end (a kill or a full disk in the middle of the row) is left
+    out, even where it parses (1.2 of 1.25); a malformed row before it is named."""
+    path = tmp_path / "v.csv"
+    path.write_text("t_s,v_m_per_s\r\n0.0,1.0\r\n1.0,1.25\r\n2.0,1.2")
+    assert list(read_csv_series(path)["v_m_per_s"]) == [1.0, 1.25]
+    path.write_text("t_s,v_m_per_s\r\n0.0,1.0\r\n1.0\r\n2.0,3.0\r\n")
+    with pytest.raises(UserError, match=r"v.csv', line 3: 1 values"):
+        read_csv_series(path)
+    path.write_text("t_s,v_m_per_s\r\n0.0,abc\r\n")
+    with pytest.raises(UserError, match="line 2"):
+        read_csv_series(path)

@@ -73,7 +73,7 @@ class RunDirectory:
         self._names = self._read() if had_manifest else set()
         if not had_manifest:
             for name in sorted(self.files(adopt)):
-                self.record(self.path / name)
+                self._append(name)
 
     # ------------------------------------------------------------------ lock
     def _lock(self) -> None:
@@ -136,6 +136,9 @@ class RunDirectory:
         if not directory and (path.exists() or path.is_symlink()):
             raise UserError(f"'{path}' exists and pyotm has no record of writing it; it is kept: "
                             f"move it away or choose another run directory")
+        self._append(name)
+
+    def _append(self, name: str) -> None:
         try:
             os.write(self._fd, (name + "\n").encode("utf-8"))
         except OSError as error:
