@@ -246,7 +246,11 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool) -> dict:
                 raise UserError(f"the run in {out} is finished (t = {t:.6g} s): the number of "
                                 f"frames applies to the frames still to come; give a later end "
                                 f"time to continue it")
-            log.info("resume: the run is finished at t = %.6e s; nothing to do", t)
+            if not (out / "report.txt").is_file():  # killed while writing its report
+                log.info("resume: the run is finished at t = %.6e s; writing its report", t)
+                report.make_report(out)
+            else:
+                log.info("resume: the run is finished at t = %.6e s; nothing to do", t)
             summary["resumed"] = "already finished"
             return summary
         case = build_case(config)

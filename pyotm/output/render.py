@@ -92,7 +92,9 @@ def render_points_png(path, positions, scalars=None, *, radius, categorical: boo
     image.ReadFrontBufferOff()
     image.Update()
     path = Path(path)
-    with atomic_path(path) as tmp:
+    from pyotm.output.vtk import quiet_vtk
+
+    with atomic_path(path) as tmp, quiet_vtk():
         writer = vtkPNGWriter()
         writer.SetFileName(str(tmp))
         writer.SetInputConnection(image.GetOutputPort())

@@ -239,8 +239,10 @@ def output_error(error: OSError, path=None) -> UserError:
     reason = error.strerror or str(error)
     if error.errno == errno.EFBIG:
         reason += " (the file size limit, ulimit -f, was reached)"
-    return OutputError(f"cannot write '{target}': {reason}" if target else
-                       f"cannot write the outputs: {reason}")
+    if target is None:
+        return OutputError(reason if reason.startswith("VTK could not write") else
+                           f"cannot write the outputs: {reason}")
+    return OutputError(f"cannot write '{target}': {reason}")
 
 
 class OutputError(UserError):
@@ -348,7 +350,8 @@ def atomic_path(path):
     it onto ``path``.
 
     If the body raises, the temporary file is deleted and ``path`` is left untouched, so a reader
-    never sees a partially written file.  The temporary name is ``.NAME.XXXX.tmp``.
+    never sees a partially written file; an OSError (disk full, ...) becomes an ``OutputError``
+    naming ``path``.  The temporary name is ``.NAME.XXXXXXXX.tmp``.
     """
     path = Path(path)
     record_output(path)
@@ -364,9 +367,11 @@ def atomic_path(path):
         yield Path(tmp)
         _fsync(tmp)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as error:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(error, OSError):  # the write of path failed (disk full, ...): say which
+            raise output_error(error, path) from None
         raise
     with contextlib.suppress(OSError):  # make the rename durable (POSIX)
         _fsync(path.parent)

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pyotm.errors import UserError
-from pyotm.output.rundir import atomic_write, record_output
+from pyotm.output.rundir import atomic_write, output_error, record_output
 
 
 class CsvSeries:
@@ -65,11 +65,17 @@ class CsvSeries:
         elif len(row) != len(self.columns):
             raise ValueError(f"row has {len(row)} values; expected {len(self.columns)} "
                              f"({self.columns})")
-        self._writer.writerow([_format(v) for v in row])
-        self._file.flush()
+        try:
+            self._writer.writerow([_format(v) for v in row])
+            self._file.flush()
+        except OSError as error:
+            raise output_error(error, self.path) from None
 
     def close(self) -> None:
-        self._file.close()
+        try:
+            self._file.close()
+        except OSError:  # the row that could not be flushed has been reported by append
+            pass
 
     def __enter__(self) -> CsvSeries:
         return self

@@ -12,6 +12,7 @@ a bool array as uint8 (0/1).  Arrays are handed to VTK through
 
 from __future__ import annotations
 
+import contextlib
 import os
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -19,7 +20,8 @@ from pathlib import Path
 import numpy as np
 from vtkmodules.util import numpy_support
 from vtkmodules.util.vtkConstants import VTK_ID_TYPE, VTK_VERTEX
-from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkPoints
+from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkObject, vtkPoints
+from vtkmodules.vtkCommonMisc import vtkErrorCode
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkUnstructuredGrid
 from vtkmodules.vtkIOCore import vtkLZ4DataCompressor, vtkLZMADataCompressor, vtkZLibDataCompressor
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridWriter
@@ -72,11 +74,31 @@ def write_points(path, positions, fields: dict, *, time: float | None = None,
     writer.EncodeAppendedDataOff()
     writer.SetHeaderTypeToUInt64()
     writer.SetCompressor(COMPRESSORS[compressor]())
-    with atomic_path(path) as tmp:
+    with atomic_path(path) as tmp, quiet_vtk():
         writer.SetFileName(str(tmp))
-        if writer.Write() != 1:
-            raise OSError(f"VTK could not write '{path}'")
+        if writer.Write() != 1 or writer.GetErrorCode():
+            raise OSError(f"VTK could not write '{path}' ({_vtk_error_text(writer)})")
     return path
+
+
+@contextlib.contextmanager
+def quiet_vtk():
+    """Keep VTK's own error printing (several lines on stderr) off while a file is written:
+    the caller checks the writer's result and raises one error instead."""
+    shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOff()
+    try:
+        yield
+    finally:
+        vtkObject.SetGlobalWarningDisplay(shown)
+
+
+def _vtk_error_text(writer) -> str:
+    """The error of a VTK writer in words."""
+    code = writer.GetErrorCode()
+    if code == vtkErrorCode.OutOfDiskSpaceError:
+        return "out of disk space, or the file size limit was reached"
+    return vtkErrorCode.GetStringFromErrorCode(code) if code else "no error code"
 
 
 def _point_cloud(positions, fields: dict):
