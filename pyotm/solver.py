@@ -7,6 +7,7 @@ points, a material, tractions, optional erosion) and :class:`Simulation` advance
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections import defaultdict
 from contextlib import contextmanager
@@ -291,10 +292,13 @@ class Simulation:
         if len(newly):
             shape = self.shape if shape is None else shape
             speed2 = np.sum(self.nodes.v**2, axis=1)
-            lumped = [shape.values[shape.indptr[p]:shape.indptr[p + 1]]
-                      @ speed2[shape.indices[shape.indptr[p]:shape.indptr[p + 1]]] for p in newly]
-            self.discarded_kinetic_energy += 0.5 * float(np.dot(self.material_points.mass[newly],
-                                                                lumped))
+            # math.fsum: correctly rounded whatever the order, unlike a BLAS dot, whose SIMD
+            # summation depends on the arrays' alignment (1 ulp apart between two processes)
+            lumped = [math.fsum(shape.values[shape.indptr[p]:shape.indptr[p + 1]]
+                                * speed2[shape.indices[shape.indptr[p]:shape.indptr[p + 1]]])
+                      for p in newly]
+            self.discarded_kinetic_energy += 0.5 * math.fsum(self.material_points.mass[newly]
+                                                             * np.array(lumped))
         self.discarded = discarded
 
     def support(self) -> tuple[np.ndarray, np.ndarray]:
