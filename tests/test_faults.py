@@ -34,8 +34,11 @@ from pyotm.output.checkpoint import load_checkpoint
 from pyotm.output.rundir import MANIFEST
 from pyotm.output.vtk import read_pvd
 
-RUN = ["run", "cap", "--resolution", "tiny", "--quiet", "--threads", "2", "--t-end", "6",
-       "--frames", "3"]
+#: 12 us, a frame (and a checkpoint) every 2 us: points are discarded from 7.8 us on, so that
+#: resumes from 6 us and from 8 us both cover the discarded-energy bookkeeping
+RUN = ["run", "cap", "--resolution", "tiny", "--quiet", "--threads", "2", "--t-end", "12",
+       "--frames", "6"]
+T_END = 12e-6
 #: summary entries that measure the machine, not the run
 TIMING = ("wall_time_s", "mp_steps_per_s", "phase_seconds", "neighbour_list_builds",
           "neighbour_list_checks", "epsilon_list_builds")
@@ -80,8 +83,8 @@ CHILD = textwrap.dedent("""
         wrap(vtk, "write_nodes", before=lambda *a: die() if nth() else None)
     elif mode == "summary":   # after the last step, while the summary and the report are written
         wrap(report, "make_report", before=lambda *a: die())
-    elif mode == "slow":      # 50 ms a step, for signals and a second process to arrive
-        wrap(Simulation, "step", before=lambda *a: time.sleep(0.05))
+    elif mode == "slow":      # 20 ms a step, for signals and a second process to arrive
+        wrap(Simulation, "step", before=lambda *a: time.sleep(0.02))
     elif mode == "fsize":     # the disk fills after checkpoint n: files may not grow past 300 kB
         limit = lambda *a: resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, resource.RLIM_INFINITY))
         wrap(run, "save_checkpoint", after=lambda *a, **k: limit() if nth() else None)
@@ -149,7 +152,7 @@ def resume(run: Path) -> None:
     assert result.returncode == 0, result.stderr
 
 
-@pytest.mark.parametrize("mode, n", [("step", 25), ("checkpoint", 3), ("frame", 2),
+@pytest.mark.parametrize("mode, n", [("step", 70), ("checkpoint", 5), ("frame", 5),
                                      ("summary", 1)])
 def test_sigkill_then_resume_gives_the_uninterrupted_run(mode, n, reference, tmp_path):
     run = tmp_path / "run"
@@ -168,7 +171,7 @@ def test_sigterm_stops_after_the_step_with_a_checkpoint(reference, tmp_path):
     how to resume, exit status 128 + 15."""
     run = tmp_path / "run"
     process = child("slow", 0, [*RUN, "--out", str(run)])
-    rows = wait_for_rows(run / "energies.csv", 12, process)
+    rows = wait_for_rows(run / "energies.csv", 30, process)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 128 + signal.SIGTERM
@@ -275,7 +278,7 @@ def test_a_small_or_read_only_tmpfs(options, message, reference, tmp_path):
     assert message in (copy / "run.log").read_text()
     assert not [name for name in files(copy) if name.endswith(".tmp")]
     t = load_checkpoint(copy / "checkpoint.npz")[2]
-    assert t < 6e-6 and t in {t for t, _, _ in read_pvd(copy / "cap.pvd")}  # a frame's
+    assert t < T_END and t in {t for t, _, _ in read_pvd(copy / "cap.pvd")}  # a frame's
     resume(copy)
     assert_same_run(reference, copy)
 
