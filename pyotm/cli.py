@@ -1,9 +1,12 @@
 """Command line: ``pyotm run cap``, ``pyotm run --resume DIR``, ``pyotm report DIR``.
 
 Bad input (an unknown option or parameter, a value out of range, a config file that does not
-parse, an existing output directory without ``--overwrite``) is reported in one line and exits
-with status 2; a simulation that breaks down (NaN, inverted material point) exits with status 3
-after keeping its last good checkpoint and frames.
+parse, an existing output directory without ``--overwrite``, a run too large for the memory) and
+a file that cannot be written (disk full, read-only) are reported in one line and exit with
+status 2; a simulation that breaks down (NaN, inverted material point) exits with status 3 after
+keeping its last good checkpoint and frames.  Ctrl-C and SIGTERM stop the run after the step in
+progress, with a checkpoint (exit status 130 and 143); a file size limit (``ulimit -f``) fails
+the write that crosses it instead of killing the process (SIGXFSZ is ignored).
 """
 
 from __future__ import annotations
