@@ -25,8 +25,8 @@ from . import __version__, config as configuration, report
 from .errors import SimulationError, UserError
 from .fragments import REPORTED_MIN_POINTS, find_fragments
 from .output.checkpoint import load_checkpoint, save_checkpoint
-from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, close_run_log, open_run_dir,
-                            output_error, setup_run_log)
+from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, check_run_dir, close_run_log,
+                            open_run_dir, output_error, setup_run_log)
 from .output.series import CsvSeries, read_csv_series
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
@@ -205,6 +205,7 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
     """
     if resume:
         return _resume(build_case, Path(out_dir), resume_overrides or {}, progress)
+    check_run_dir(out_dir, overwrite)
     if estimate_size is not None:
         check_memory(estimate_size(config), _resolution_text(config))
     case = build_case(config)
@@ -231,10 +232,9 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool) -> dict:
     for name in (CONFIG, CHECKPOINT):
         if not (out / name).is_file():
             raise UserError(f"cannot resume: {out / name} does not exist")
-    name = configuration.load_toml(out / CONFIG)["case"]["name"]
-    run_dir = open_run_dir(out, resume=True, outputs=run_outputs(str(name)))
+    recorded = configuration.validate(configuration.load_toml(out / CONFIG))
+    run_dir = open_run_dir(out, resume=True, outputs=run_outputs(recorded["case"]["name"]))
     with run_dir, _logged_errors(out, setup=True):
-        recorded = configuration.validate(configuration.load_toml(out / CONFIG))
         nodes, mp, t, step, extra = load_checkpoint(out / CHECKPOINT)
         record = extra.pop(RUN_RECORD, None) or {}
         _check_same_run(recorded, record.get("config"), out)

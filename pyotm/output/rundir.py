@@ -292,6 +292,21 @@ def open_run_dir(path, *, overwrite: bool = False, resume: bool = False,
     return RunDirectory(path)
 
 
+def check_run_dir(path, overwrite: bool = False) -> None:
+    """The refusals of :func:`open_run_dir` for a new run that need no lock and change nothing
+    (a file in the way, a non-empty directory without ``overwrite``): a caller makes them
+    before spending time on building the run."""
+    path = Path(path).absolute()
+    if path.exists() and not path.is_dir():
+        raise UserError(f"run directory '{path}' exists and is not a directory")
+    parent = next((p for p in path.parents if p.exists()), None)
+    if parent is not None and not parent.is_dir():
+        raise UserError(f"cannot create run directory '{path}': '{parent}' is a file, not a "
+                        f"directory")
+    if not overwrite and path.is_dir() and any(p.name != MANIFEST for p in path.iterdir()):
+        raise RunDirectoryExists(path)
+
+
 def _reason(error: OSError, path: Path) -> str:
     if isinstance(error, (FileExistsError, NotADirectoryError)) or error.errno == errno.ENOTDIR:
         parent = next((p for p in path.parents if p.exists()), None)
