@@ -82,8 +82,8 @@ CHILD = textwrap.dedent("""
         wrap(vtk, "write_nodes", before=lambda *a: die() if nth() else None)
     elif mode == "summary":   # after the last step, while the summary and the report are written
         wrap(report, "make_report", before=lambda *a: die())
-    elif mode == "slow":      # 20 ms a step, for signals and a second process to arrive
-        wrap(Simulation, "step", before=lambda *a: time.sleep(0.02))
+    elif mode == "slow":      # n ms more a step, for signals and a second process to arrive
+        wrap(Simulation, "step", before=lambda *a: time.sleep(n / 1000))
     elif mode == "fsize":     # the disk fills after checkpoint n: files may not grow past 300 kB
         limit = lambda *a: resource.setrlimit(resource.RLIMIT_FSIZE, (300_000, resource.RLIM_INFINITY))
         wrap(run, "save_checkpoint", after=lambda *a, **k: limit() if nth() else None)
@@ -169,7 +169,7 @@ def test_sigterm_stops_after_the_step_with_a_checkpoint(reference, tmp_path):
     """SIGTERM is Ctrl-C: the step in progress ends, the state is checkpointed, one line says
     how to resume, exit status 128 + 15."""
     run = tmp_path / "run"
-    process = child("slow", 0, [*RUN, "--out", str(run)])
+    process = child("slow", 20, [*RUN, "--out", str(run)])
     rows = wait_for_rows(run / "energies.csv", 30, process)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=120)
@@ -200,7 +200,7 @@ def test_a_second_pyotm_in_the_same_run_directory_is_refused(reference, tmp_path
     """While a run goes on, --resume and --overwrite of its directory are refused in one line
     naming the process, and change nothing: the run ends as if alone."""
     run = tmp_path / "run"
-    process = child("slow", 0, [*RUN, "--out", str(run)])
+    process = child("slow", 100, [*RUN, "--out", str(run)])  # ~9 s, while the second tries
     wait_for_rows(run / "energies.csv", 5, process)
     for argv in (["run", "--resume", str(run), "--quiet"], [*RUN, "--out", str(run), "--overwrite"]):
         assert cli.main(argv) == 2
