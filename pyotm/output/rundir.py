@@ -244,8 +244,10 @@ def output_error(error: OSError, path=None) -> UserError:
     return OutputError(f"cannot write '{target}': {reason}")
 
 
-class OutputError(UserError):
-    """A file of the run directory cannot be written (disk full, read-only, no permission)."""
+class OutputError(UserError, OSError):
+    """A file of the run directory cannot be written (disk full, read-only, no permission).
+
+    A ``UserError`` (reported in one line) that is still the ``OSError`` it was."""
 
 
 def open_run_dir(path, *, overwrite: bool = False, resume: bool = False,
@@ -384,7 +386,8 @@ def atomic_path(path):
     except BaseException as error:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        if isinstance(error, OSError):  # the write of path failed (disk full, ...): say which
+        if isinstance(error, OSError) and not isinstance(error, OutputError):
+            # the write of path failed (disk full, ...): say which
             raise output_error(error, path) from None
         raise
     with contextlib.suppress(OSError):  # make the rename durable (POSIX)
