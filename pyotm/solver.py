@@ -7,6 +7,7 @@ points, a material, tractions, optional erosion) and :class:`Simulation` advance
 
 from __future__ import annotations
 
+import math
 import time as _time
 from collections import defaultdict
 from contextlib import contextmanager
@@ -321,8 +322,10 @@ class Simulation:
                                               newly, lumped)
             else:
                 lumped.fill(0.0)
-            self.discarded_kinetic_energy += 0.5 * float(np.dot(self.material_points.mass[newly],
-                                                                lumped))
+            # math.fsum: correctly rounded whatever the order, unlike a BLAS dot, whose SIMD
+            # summation depends on the arrays' alignment (1 ulp apart between two processes)
+            self.discarded_kinetic_energy += 0.5 * math.fsum(self.material_points.mass[newly]
+                                                             * lumped)
         self.discarded = discarded
 
     def support(self) -> tuple[np.ndarray, np.ndarray]:
