@@ -159,23 +159,18 @@ def _save(fig, path) -> None:
 
 
 def _render_fragments(run_dir: Path) -> str:
-    """``fragments_3d.png``: the intact material points of the last checkpoint as spheres of
-    their own volume, coloured by fragment (vtk, off-screen)."""
+    """``fragments_3d.png``: the whole cap at the last checkpoint, plan and side views with axes
+    in mm, fragments of at least two points coloured, failed points grey
+    (``pyotm.output.fragments_figure``)."""
     from .fragments import find_fragments
     from .output.checkpoint import load_checkpoint
-    from .output.render import offscreen_rendering_available, render_points_png
+    from .output.fragments_figure import plot_fragments
 
-    if not offscreen_rendering_available():
-        return "fragments_3d.png not rendered: no off-screen OpenGL (install libegl1 libegl-mesa0)"
-    _, mp, t, _, _ = load_checkpoint(run_dir / "checkpoint.npz")
-    intact = ~mp.failed
-    if not intact.any():
-        return "fragments_3d.png not rendered: every material point has failed"
+    _, mp, t, _, extra = load_checkpoint(run_dir / "checkpoint.npz")
     labels = find_fragments(mp.x, mp.volume, mp.failed).labels
-    radius = np.cbrt(3.0 * mp.volume[intact] / (4.0 * np.pi))
-    render_points_png(run_dir / "fragments_3d.png", mp.x[intact], labels[intact], radius=radius,
-                      view_direction=(0.3, -0.5, 1.0))
-    return f"fragments_3d.png: intact material points at t = {t * 1e6:.2f} us, coloured by fragment"
+    plot_fragments(run_dir / "fragments_3d.png", mp.x, mp.volume, labels, mp.failed,
+                   extra["discarded"], t)
+    return f"fragments_3d.png: the cap at t = {t * 1e6:.2f} us, fragments coloured, axes in mm"
 
 
 def _plot_velocity(path, velocity, reference):
