@@ -227,7 +227,9 @@ class Simulation:
         they are marked failed, their stress and W become zero (they bear no load and the
         constitutive update skips them from now on), the energy they held, ``V0 W``, is booked
         in ``eroded_energy``, and the failed points left connected to no live node are
-        discarded (their mass leaves the nodes)."""
+        discarded (their mass leaves the nodes). The discard test runs on every call, new
+        failures or not: the supports move every step, so an earlier failed point can lose its
+        last live node without any point failing now."""
         mp = self.material_points
         newly = np.asarray(newly, dtype=np.intp)
         newly = newly[~mp.failed[newly]] if len(newly) else newly
@@ -235,9 +237,8 @@ class Simulation:
         self.eroded_energy += float(np.sum(mp.volume0[newly] * mp.energy_density[newly]))
         mp.stress[newly] = 0.0
         mp.energy_density[newly] = 0.0
-        if len(newly):
-            indptr, indices = self.support()
-            self._discard(discarded_points(indptr, indices, mp.failed, self.discarded))
+        indptr, indices = self.support()
+        self._discard(discarded_points(indptr, indices, mp.failed, self.discarded))
 
     def update_neighbourhoods(self) -> None:
         """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed).

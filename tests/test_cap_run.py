@@ -107,7 +107,14 @@ def test_energy_budget_closes_and_mass_is_booked_exactly(tiny_run):
     total = mp.mass.sum()
     booked = mp.mass[~mp.failed].sum() + mp.mass[mp.failed & ~discarded].sum() + mp.mass[discarded].sum()
     assert booked == pytest.approx(total, rel=1e-15)
-    assert nodes.mass.sum() + mp.mass[discarded].sum() == pytest.approx(total, rel=1e-12)
+    # the checkpoint's nodal mass was lumped at the start of the last step, before that step's
+    # discards: lump it again from the checkpointed state (partition of unity)
+    config = configuration.validate(configuration.load_toml(tiny_run / "config.toml"))
+    sim = Simulation(build(config).problem, threads=1)
+    _, _, t, step, _ = load_checkpoint(tiny_run / "checkpoint.npz")
+    sim.restore(nodes, mp, t, step, extra)
+    sim.compute_nodal_mass_and_forces()
+    assert sim.nodes.mass.sum() + mp.mass[sim.discarded].sum() == pytest.approx(total, rel=1e-12)
 
 
 def test_erosion_history_ends_at_the_final_mass_fractions(tiny_run):

@@ -72,8 +72,10 @@ def equibiaxial_membrane(model, rate: float, strain: float, steps: int = 400,
         fa, _ = sigma33(a)
         fb, scale = sigma33(b)
         for _ in range(60):
-            if abs(fb) <= tol * max(scale, 1.0) or fb == fa:
+            if abs(fb) <= tol * max(scale, 1.0):
                 break
+            if fb == fa:
+                raise RuntimeError(f"plane-stress secant stalled at e = {e!r}: sigma_33 = {fb!r} Pa")
             a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
             fb, scale = sigma33(b)
         else:
