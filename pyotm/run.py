@@ -216,8 +216,12 @@ def _check_same_run(recorded: dict, at_checkpoint: dict | None, out: Path) -> No
     for the [run] keys a resume may change."""
     if at_checkpoint is None:  # a checkpoint of an older pyotm: the sizes are checked instead
         return
+    # a key the checkpoint's pyotm did not have yet ran as its default (a new key's default is
+    # the behaviour from before it)
+    fallback = configuration.defaults(recorded["case"]["name"])
     for section in sorted(set(recorded) | set(at_checkpoint)):
-        a, b = at_checkpoint.get(section, {}), recorded.get(section, {})
+        a = {**fallback.get(section, {}), **at_checkpoint.get(section, {})}
+        b = recorded.get(section, {})
         for key in sorted(set(a) | set(b)):
             if section == "run" and key in RESUMABLE:
                 continue

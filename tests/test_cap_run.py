@@ -415,6 +415,22 @@ def test_config_edited_after_the_checkpoint_is_refused_on_resume(tmp_path, capsy
     assert not (out / "summary.json").exists()
 
 
+def test_checkpoint_of_a_pyotm_without_a_newer_key_resumes(tmp_path):
+    """A checkpoint whose recorded configuration predates a key (here [geometry] sector_deg)
+    ran as that key's default: config.toml holding the default resumes it."""
+    from pyotm.output.checkpoint import save_checkpoint
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--t-end", "0.3", "--frames", "1", "--out", str(out)]) == 0
+    (out / "summary.json").unlink()  # as if killed at the end
+    nodes, mp, t, step, extra = load_checkpoint(out / "checkpoint.npz")
+    del extra[pyotm_run.RUN_RECORD]["config"]["geometry"]["sector_deg"]
+    save_checkpoint(out / "checkpoint.npz", nodes=nodes, material_points=mp, time=t, step=step,
+                    extra=extra)
+    assert "sector_deg = 360.0" in (out / "config.toml").read_text()
+    assert cli.main(["run", "--resume", str(out), "--quiet"]) == 0
+    assert json.loads((out / "summary.json").read_text())["status"] == "finished"
+
+
 def test_report_of_a_corrupt_run_directory_gives_one_line(tiny_run, tmp_path, capsys):
     run = tmp_path / "run"
     shutil.copytree(tiny_run, run)
