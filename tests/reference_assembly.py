@@ -35,6 +35,18 @@ def neo_hookean(mu, lam, F):
     return stress, W
 
 
+def neo_hookean_tensile(mu, lam, F):
+    """The kernel neo_hookean_tensile: the Neo-Hookean stress and the tensile part of W,
+    sum over the eigenvalues d_i > 0 of B - I of mu/2 (d_i - log1p(d_i)) + lam/2 <ln J>+^2
+    (LAPACK's eigvalsh in place of the kernel's closed-form eigen-solver)."""
+    stress, _ = neo_hookean(mu, lam, F)
+    d = np.linalg.eigvalsh(F @ np.swapaxes(F, 1, 2) - np.eye(3))
+    dp = np.maximum(d, 0.0)
+    logj = np.log(np.linalg.det(F))
+    W = 0.5 * mu * np.sum(dp - np.log1p(dp), axis=1) + 0.5 * lam * np.maximum(logj, 0.0) ** 2
+    return stress, W
+
+
 def stress_work_increment(F_old, F_new, stress_old, stress_new):
     def piola(F, sigma):
         return np.linalg.det(F)[:, None, None] * sigma @ np.swapaxes(np.linalg.inv(F), 1, 2)
