@@ -6,6 +6,7 @@ material, boundary conditions and the quantities to record; the solver knows not
   the paper, §3 (geometry in :mod:`~pyotm.cases.spherical_cap`, build in
   :mod:`~pyotm.cases.cap_problem`).
 - :mod:`pyotm.cases.taylor` — the Taylor bar: a copper cylinder onto a rigid wall.
+- :mod:`pyotm.cases.kalthoff` — the Kalthoff–Winkler plate: edge impact, brittle eigenerosion.
 """
 
 from .base import Case, CaseDefinition, case_names, get_case, register
@@ -13,7 +14,7 @@ from .base import Case, CaseDefinition, case_names, get_case, register
 __all__ = ["Case", "CaseDefinition", "case_names", "get_case", "register"]
 
 #: the modules that register the built-in cases, in the order ``pyotm cases`` lists them
-BUILTIN = ("cap", "taylor")
+BUILTIN = ("cap", "taylor", "kalthoff")
 
 
 def _load_builtin_cases() -> None:
