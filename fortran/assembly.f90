@@ -2,34 +2,49 @@
 ! lines 1 and 4-5). Array conventions: fortran/README.md.
 
 ! Lumped nodal mass m_a = sum_p m_p N_a(x_p) and internal force f_a = -sum_p V_p sigma_p grad N_a(x_p)
-! (Algorithm 1, line 1). Gathered node by node over the transposed CSR lists (node_ptr, entry,
-! entry_row: the CSR entries touching node a, in increasing material-point order), so the result
-! is race-free and bitwise independent of the thread count.
-subroutine nodal_mass_and_force(n, m, nnz, node_ptr, entry, entry_row, values, gradients, &
-                                mass_weight, force_weight, stress, nodal_mass, force)
+! (Algorithm 1, line 1). Scattered point by point (the CSR rows are read in storage order) into
+! nchunk partial sums, one per contiguous range of material points, which are then added node by
+! node in chunk order. A chunk is one OpenMP iteration and owns its slab work(:, :, c), so the
+! scatter is race-free, and the sums depend on nchunk but not on the thread count.
+! work(1, a, c) is the mass, work(2:4, a, c) the force of chunk c at node a.
+subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gradients, &
+                                mass_weight, force_weight, stress, work, nodal_mass, force)
   implicit none
-  integer, intent(in) :: n, m, nnz
-  integer, intent(in) :: node_ptr(n + 1), entry(nnz), entry_row(nnz)
+  integer, intent(in) :: n, m, nnz, nchunk
+  integer, intent(in) :: indptr(m + 1), indices(nnz)
   real(8), intent(in) :: values(nnz), gradients(3, nnz)
   real(8), intent(in) :: mass_weight(m)     ! m_p, zero for discarded points
   real(8), intent(in) :: force_weight(m)    ! V_p, zero for failed points
   real(8), intent(in) :: stress(3, 3, m)    ! symmetric, so the transpose convention is moot
-  real(8), intent(inout) :: nodal_mass(n), force(3, n)
-  integer :: a, j, k, p
-  real(8) :: ma, fa(3)
-  !$omp parallel do private(a, j, k, p, ma, fa) schedule(static)
-  do a = 1, n
-    ma = 0d0
-    fa = 0d0
-    do j = node_ptr(a) + 1, node_ptr(a + 1)
-      k = entry(j) + 1
-      if (values(k) == 0d0) cycle  ! a Verlet candidate outside the support (grad N = 0 too)
-      p = entry_row(j) + 1
-      ma = ma + mass_weight(p) * values(k)
-      fa = fa - force_weight(p) * matmul(stress(:, :, p), gradients(:, k))
+  real(8), intent(inout) :: work(4, n, nchunk), nodal_mass(n), force(3, n)
+  integer :: a, c, k, p, lo, hi
+  real(8) :: s(3, 3), mp, vp
+  !$omp parallel do private(a, c, k, p, lo, hi, s, mp, vp) schedule(static)
+  do c = 1, nchunk
+    work(:, :, c) = 0d0
+    lo = int((int(c - 1, 8) * m) / nchunk) + 1
+    hi = int((int(c, 8) * m) / nchunk)
+    do p = lo, hi
+      s = stress(:, :, p)
+      mp = mass_weight(p)
+      vp = force_weight(p)
+      do k = indptr(p) + 1, indptr(p + 1)
+        if (values(k) == 0d0) cycle  ! a Verlet candidate outside the support (grad N = 0 too)
+        a = indices(k) + 1
+        work(1, a, c) = work(1, a, c) + mp * values(k)
+        work(2:4, a, c) = work(2:4, a, c) - vp * matmul(s, gradients(:, k))
+      end do
     end do
-    nodal_mass(a) = ma
-    force(:, a) = fa
+  end do
+  !$omp end parallel do
+  !$omp parallel do private(a, c) schedule(static)
+  do a = 1, n
+    nodal_mass(a) = work(1, a, 1)
+    force(:, a) = work(2:4, a, 1)
+    do c = 2, nchunk
+      nodal_mass(a) = nodal_mass(a) + work(1, a, c)
+      force(:, a) = force(:, a) + work(2:4, a, c)
+    end do
   end do
   !$omp end parallel do
 end subroutine nodal_mass_and_force

@@ -8,17 +8,32 @@ import numpy as np
 from . import _kernels
 
 
-def nodal_mass_and_force(neighbourhoods, shape, mass_weight, force_weight, stress, nodal_mass, force):
+#: partial sums of the nodal scatter, one per contiguous range of material points: the nodal
+#: mass and forces depend on this number, not on the thread count (a multiple of the usual
+#: thread counts, so that the ranges share out evenly)
+ASSEMBLY_CHUNKS = 16
+
+
+def assembly_work(n_nodes: int) -> np.ndarray:
+    """The work array of :func:`nodal_mass_and_force` for ``n_nodes`` nodes (kept between steps)."""
+    return np.empty((ASSEMBLY_CHUNKS, n_nodes, 4))
+
+
+def nodal_mass_and_force(shape, mass_weight, force_weight, stress, nodal_mass, force, work=None):
     """Lumped mass ``m_a = sum_p m_p N_a(x_p)`` and internal force
     ``f_a = -sum_p V_p sigma_p grad N_a(x_p)``, written into ``nodal_mass (N,)`` and ``force (N, 3)``.
 
     ``mass_weight (M,)`` is ``m_p`` (zero for discarded points), ``force_weight (M,)`` is ``V_p``
-    (zero for failed points). ``neighbourhoods`` supplies the transposed CSR lists.
+    (zero for failed points); ``shape`` supplies the CSR rows (``indptr``, ``indices``), values
+    and gradients. ``work`` is :func:`assembly_work` of N (allocated here when not given): the
+    points are scattered in ``ASSEMBLY_CHUNKS`` ranges into its slabs, which are then summed in
+    order, so the result is bitwise independent of the thread count.
     """
-    nb = neighbourhoods
-    _kernels.nodal_mass_and_force(nb.node_ptr, nb.entry, nb.entry_row, shape.values,
-                                  shape.gradients.T, mass_weight, force_weight, stress.T,
-                                  nodal_mass, force.T)
+    if work is None:
+        work = assembly_work(len(nodal_mass))
+    _kernels.nodal_mass_and_force(shape.indptr, shape.indices, shape.values, shape.gradients.T,
+                                  mass_weight, force_weight, stress.T, work.T, nodal_mass,
+                                  force.T)
 
 
 def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, jacobian,

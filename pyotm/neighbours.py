@@ -186,7 +186,8 @@ class NodalNeighbourhoods:
     Attributes after :meth:`update`: ``indptr (M+1,)``, ``indices (nnz,)`` node ids of each
     material point in increasing order; ``node_ptr (N+1,)``, ``entry (nnz,)``, ``entry_row (nnz,)``:
     for node ``a`` the CSR entries ``entry[node_ptr[a]:node_ptr[a+1]]`` that refer to it, and
-    their material points ``entry_row`` (increasing). ``builds`` counts rebuilds, ``checks`` the
+    their material points ``entry_row`` (increasing), made on first use after a build (the
+    solver's step needs no transposed lists). ``builds`` counts rebuilds, ``checks`` the
     exact checks that kept the lists.
     """
 
@@ -198,6 +199,15 @@ class NodalNeighbourhoods:
         self.builds = 0
         self.checks = 0
         self._x_nodes = self._x_points = self._radius = None
+
+    def _transposed_lists(self):
+        if self._transposed is None:
+            self._transposed = transposed(self.indptr, self.indices, self._n_nodes)
+        return self._transposed
+
+    node_ptr = property(lambda self: self._transposed_lists()[0])
+    entry = property(lambda self: self._transposed_lists()[1])
+    entry_row = property(lambda self: self._transposed_lists()[2])
 
     def update(self, x_nodes: np.ndarray, x_points: np.ndarray, support_radius: np.ndarray,
                skip: np.ndarray | None = None) -> bool:
@@ -278,7 +288,7 @@ class NodalNeighbourhoods:
             with using_threads(self.threads):
                 self.indptr, self.indices = within_radius(cells, x_points, radius,
                                                           visit=self._visit)
-        self.node_ptr, self.entry, self.entry_row = transposed(self.indptr, self.indices,
-                                                               len(x_nodes))
+        self._n_nodes = len(x_nodes)
+        self._transposed = None
         self._set_reference(x_nodes, x_points, radius, skip)
         self.builds += 1

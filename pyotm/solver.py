@@ -101,6 +101,7 @@ class Simulation:
         mp.stretch_min[...] = np.sqrt(stretch_squared[:, 0])
         mp.stretch_max[...] = np.sqrt(stretch_squared[:, -1])
         self._force_external_previous = np.zeros_like(self.nodes.x)
+        self._assembly_work = assembly.assembly_work(len(self.nodes.x))
         self.update_neighbourhoods()
         self.update_shape_functions()
         with using_threads(threads):
@@ -162,8 +163,8 @@ class Simulation:
             mass_weight = np.where(self.discarded, 0.0, mp.mass)
             force_weight = np.where(mp.failed, 0.0, mp.volume)
             self.force = np.empty_like(nodes.x)
-            assembly.nodal_mass_and_force(self.neighbourhoods, self.shape, mass_weight,
-                                          force_weight, mp.stress, nodes.mass, self.force)
+            assembly.nodal_mass_and_force(self.shape, mass_weight, force_weight, mp.stress,
+                                          nodes.mass, self.force, self._assembly_work)
             external = nodes.force_external
             self._force_external_previous[...] = external
             external.fill(0.0)
@@ -199,13 +200,17 @@ class Simulation:
         light = loaded[mass[loaded] < LIGHT_NODE_FRACTION * np.median(mass[loaded])]
         if not len(light):
             return
-        nb, shape = self.neighbourhoods, self.shape
+        shape = self.shape
         mass_weight = np.where(self.discarded, 0.0, self.material_points.mass)
         moved = f[light].copy()
         f[light] = 0.0
+        # the CSR entries on the light nodes, and their points (one pass over the rows)
+        on_light = np.flatnonzero(np.isin(shape.indices, light))
+        on_rows = np.searchsorted(shape.indptr, on_light, side="right") - 1
+        on_nodes = shape.indices[on_light]
         for a, load in zip(light, moved):
-            entries = nb.entry[nb.node_ptr[a]:nb.node_ptr[a + 1]]
-            rows = nb.entry_row[nb.node_ptr[a]:nb.node_ptr[a + 1]]
+            entries = on_light[on_nodes == a]
+            rows = on_rows[on_nodes == a]
             share = shape.values[entries] * mass_weight[rows]
             keep = share > 0
             share, rows = share[keep] / share[keep].sum(), rows[keep]

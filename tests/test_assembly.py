@@ -34,7 +34,8 @@ def test_nodal_mass_and_force_match_numpy(random_problem, no_array_copies):
     p = random_problem
     mass, force = np.empty(p["n"]), np.empty((p["n"], 3))
     with no_array_copies():
-        assembly.nodal_mass_and_force(p["nb"], p["shape"], p["mass"], p["volume"], p["stress"], mass, force)
+        assembly.nodal_mass_and_force(p["shape"], p["mass"], p["volume"], p["stress"], mass, force,
+                                      assembly.assembly_work(p["n"]))
     m_ref, f_ref = ref.nodal_mass_and_force(p["n"], p["nb"].indptr, p["nb"].indices, p["shape"].values,
                                             p["shape"].gradients, p["mass"], p["volume"], p["stress"])
     np.testing.assert_allclose(mass, m_ref, rtol=1e-13)
@@ -44,13 +45,15 @@ def test_nodal_mass_and_force_match_numpy(random_problem, no_array_copies):
 def test_nodal_gather_is_bitwise_independent_of_threads(random_problem):
     p = random_problem
     results = []
-    for threads in (1, 2):
+    work = assembly.assembly_work(p["n"])
+    for threads in (1, 2, 3, 2):  # 3 threads share the 16 ranges unevenly; work is reused
         mass, force = np.empty(p["n"]), np.empty((p["n"], 3))
         with using_threads(threads):
-            assembly.nodal_mass_and_force(p["nb"], p["shape"], p["mass"], p["volume"], p["stress"],
-                                          mass, force)
+            assembly.nodal_mass_and_force(p["shape"], p["mass"], p["volume"], p["stress"],
+                                          mass, force, work)
         results.append((mass, force))
-    assert np.array_equal(results[0][0], results[1][0]) and np.array_equal(results[0][1], results[1][1])
+    for mass, force in results[1:]:
+        assert np.array_equal(results[0][0], mass) and np.array_equal(results[0][1], force)
 
 
 def test_material_point_kinematics_match_numpy(random_problem, no_array_copies):
