@@ -4,14 +4,17 @@ radius r0 (``pyotm.cases.cap_zones``).
     python examples/cap_zones.py runs/cap
 
 Prints the eroded mass fraction of each zone at every frame, and the fragments of at least
-2, 10 and 100 points by the zone they came from (disk radius mean +- std, mm).
+2, 10 and 100 points by the zone they came from (disk radius mean +- std, mm), and, between
+consecutive frames, the effective plastic strain of the points that fail against that of the
+intact points at the same reference radius (equal: a front of uniform failure, not necks).
 """
 
 import sys
 
 import numpy as np
 
-from pyotm.cases.cap_zones import ZONE_EDGES_M, erosion_by_zone, fragments_by_zone, reference_radius
+from pyotm.cases.cap_zones import (ZONE_EDGES_M, erosion_by_zone, failure_strain_by_frame,
+                                   fragments_by_zone, reference_radius)
 from pyotm.errors import UserError
 
 
@@ -30,6 +33,14 @@ def main(run_dir: str) -> None:
                  f"{r['disk_radius_std_m'] * 1e3:4.2f}" if r["fragments"] else f"{0:4d}"
                  for r in rows]
         print(f"{'>= ' + str(n):>7} " + " ".join(f"{c:>18}" for c in cells))
+    print("\npoints failing between frames: their effective plastic strain at the first frame "
+          "against the intact points of the same r0 range")
+    print(f"{'t [us]':>13} {'failed':>7} {'r0 [mm]':>13} {'failing':>8} {'intact':>8}")
+    for row in failure_strain_by_frame(run_dir, r0):
+        low, high = row["r0_m"]
+        print(f"{row['t0_s'] * 1e6:6.2f}-{row['t1_s'] * 1e6:6.2f} {row['n_failed']:7d} "
+              f"{low * 1e3:6.1f}-{high * 1e3:6.1f} {row['failing_plastic_strain']:8.3f} "
+              f"{row['intact_plastic_strain']:8.3f}")
 
 
 if __name__ == "__main__":

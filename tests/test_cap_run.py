@@ -14,7 +14,8 @@ from pyotm import cli, config as configuration, run as pyotm_run
 from pyotm.cases import get_case
 from pyotm.cases.cap_problem import build, cap_drive_parameters
 from pyotm.drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT
-from pyotm.cases.cap_zones import ZONE_EDGES_M, erosion_by_zone, fragments_by_zone, reference_radius
+from pyotm.cases.cap_zones import (ZONE_EDGES_M, erosion_by_zone, failure_strain_by_frame,
+                                   fragments_by_zone, point_data, reference_radius)
 from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
 from pyotm.output.vtk import read_pvd
@@ -413,6 +414,26 @@ def test_config_edited_after_the_checkpoint_is_refused_on_resume(tmp_path, capsy
         assert message in (out / "run.log").read_text()
         assert (out / "checkpoint.npz").read_bytes() == checkpoint
     assert not (out / "summary.json").exists()
+
+
+def test_failure_strain_by_frame_counts_every_failure_once(tiny_run):
+    """The points failing between frames add up to the failures of the run's frames (failure
+    is final), and a row's strains are the means over the points it names."""
+    r0 = reference_radius(tiny_run)
+    frames = [(t, f) for t, name, f in read_pvd(tiny_run / "cap.pvd") if name == "material_points"]
+    first, last = (point_data(tiny_run / f)["failed"].astype(bool) for _, f in (frames[0], frames[-1]))
+    rows = failure_strain_by_frame(tiny_run, r0)
+    assert rows and sum(r["n_failed"] for r in rows) == np.count_nonzero(last & ~first)
+    row = max(rows, key=lambda r: r["n_failed"])
+    k = [t for t, _ in frames].index(row["t0_s"])
+    before, after = (point_data(tiny_run / frames[i][1]) for i in (k, k + 1))
+    new = after["failed"].astype(bool) & ~before["failed"].astype(bool)
+    assert row["n_failed"] == new.sum() and row["t1_s"] == frames[k + 1][0]
+    assert row["failing_plastic_strain"] == pytest.approx(before["plastic_strain"][new].mean(),
+                                                          rel=1e-12)
+    low, high = row["r0_m"]
+    band = ~after["failed"].astype(bool) & (r0 >= low) & (r0 <= high)
+    assert row["n_intact"] == band.sum() and low <= high
 
 
 def test_checkpoint_of_a_pyotm_without_a_newer_key_resumes(tmp_path):

@@ -78,6 +78,42 @@ def erosion_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M) -> list[dict]:
     return rows
 
 
+def failure_strain_by_frame(run_dir, r0: np.ndarray) -> list[dict]:
+    """Where and at what strain the points fail: for each pair of consecutive material-point
+    frames with failures between them, ``t0_s``, ``t1_s``, ``n_failed`` (points that fail in
+    between), ``r0_m`` (the 10th and 90th percentiles of their reference radius),
+    ``failing_plastic_strain`` (their mean effective plastic strain at ``t0``) and
+    ``intact_plastic_strain`` (that of the points of the same r0 range that stay intact), and
+    ``n_intact``. Equal strains say that the points fail where their whole band has reached
+    the failure strain (a front), not where the strain has localised."""
+    run_dir = Path(run_dir)
+    frames = [(time, file) for time, name, file in read_pvd(run_dir / "cap.pvd")
+              if name == "material_points"]
+    rows, previous = [], None
+    for time, file in frames:
+        data = point_data(run_dir / file)
+        if len(data["mass"]) != len(r0):
+            raise UserError(f"{file} has {len(data['mass'])} material points; the run's "
+                            f"discretisation has {len(r0)}")
+        failed = data["failed"].astype(bool)
+        if previous is not None:
+            t0, before = previous
+            was = before["failed"].astype(bool)
+            new = failed & ~was
+            if new.any():
+                low, high = np.percentile(r0[new], [10, 90])
+                band = ~failed & (r0 >= low) & (r0 <= high)
+                strain = before["plastic_strain"]
+                rows.append({"t0_s": t0, "t1_s": time, "n_failed": int(new.sum()),
+                             "r0_m": (float(low), float(high)),
+                             "failing_plastic_strain": float(strain[new].mean()),
+                             "intact_plastic_strain": float(strain[band].mean())
+                             if band.any() else float("nan"),
+                             "n_intact": int(band.sum())})
+        previous = (time, data)
+    return rows
+
+
 def fragments_of_origin(run_dir, r0: np.ndarray) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """The run's ``fragments.csv`` columns and, for each of its rows, the fragment's zone of
     origin: the mass-weighted mean reference radius r0 of its points [m] (last frame)."""
