@@ -55,7 +55,8 @@ class Observer(Protocol):
 def energy_row(sim) -> dict:
     """Energy balance at the start of the last step [J] (see ``Simulation.energies``).
 
-    The balance is ``kinetic + internal_work + discarded_kinetic = drive_work``; the last three
+    The balance is ``kinetic + internal_work + discarded_kinetic = drive_work`` (the work of
+    the tractions and of the prescribed velocities, plus the initial energy); the last three
     columns break the internal work down for information: the energy density W the material
     reports and the plastic work of the intact points, and W of the points when they failed.
     """
@@ -82,7 +83,8 @@ def erosion_row(sim) -> dict:
 
 class EnergyBalance:
     """``energies.csv``: the energy balance at the start of every step (:func:`energy_row`);
-    summary: ``drive_work_J``, the work of the tractions at the last row."""
+    summary: ``drive_work_J``, the work of the tractions and prescribed velocities at the last
+    row."""
 
     outputs = ("energies.csv",)
 

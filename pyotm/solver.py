@@ -238,7 +238,17 @@ class Simulation:
             nodes = self.nodes
             self._record_energies()
             v = nodes.v + 0.5 * (dt + self.state.dt_previous) * self.acceleration
-            v[nodes.fixed] = nodes.prescribed_velocity[nodes.fixed]
+            held = nodes.fixed
+            if held.any():
+                # the work of the impulse m (v_prescribed - v) that holds a prescribed velocity,
+                # at the mean of the velocities before and after it; booked with the tractions'
+                # (recorded at the next step, as theirs). Zero for a component held at rest,
+                # the holding force times the motion for a steady one, 1/2 m v^2 for a jump.
+                mass = np.broadcast_to(nodes.mass[:, None], v.shape)[held]
+                prescribed = nodes.prescribed_velocity[held]
+                self.external_work += 0.5 * float(np.sum(
+                    mass * (prescribed - v[held]) * (prescribed + nodes.v[held])))
+            v[held] = nodes.prescribed_velocity[held]
             for constraint in self.problem.constraints:
                 constraint.constrain(nodes.x, v, nodes.mass, dt)
             displacement = dt * v
@@ -247,7 +257,8 @@ class Simulation:
             nodes.displacement_previous[...] = displacement
 
     def _record_energies(self) -> None:
-        """Energy balance at ``t_k``: trapezoidal work of the tractions over the last interval."""
+        """Energy balance at ``t_k``: trapezoidal work of the tractions over the last interval
+        (and the work of the prescribed velocities, booked by :meth:`update_nodes`)."""
         nodes = self.nodes
         self.external_work += 0.5 * float(np.sum((nodes.force_external + self._force_external_previous)
                                                  * nodes.displacement_previous))
@@ -475,7 +486,8 @@ class Simulation:
         self.nodes, self.material_points = nodes, material_points
         self.problem.nodes, self.problem.material_points = nodes, material_points
         self.state = SolverState(time=float(time), step=int(step), **{
-            f.name: type(f.default)(state[f.name]) for f in dataclasses.fields(SolverState)
+            f.name: type(f.default)(state.get(f.name, f.default))
+            for f in dataclasses.fields(SolverState)
             if f.name not in ("time", "step")})
         self._lam = material_points.lam0.copy()
         self.update_neighbourhoods()

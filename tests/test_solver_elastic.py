@@ -176,6 +176,33 @@ def test_energy_balance_of_a_block_pushed_by_a_pressure():
     assert worst < 0.01
 
 
+def test_energy_balance_of_a_block_driven_at_a_prescribed_velocity():
+    """A face set moving at a constant prescribed velocity from rest (the struck edge of the
+    Kalthoff plate) does the work that the body gains, kinetic + P : dF, step by step, within
+    1 % of it (the jump of the face's velocity at the start included): the work of the impulses
+    m (v_prescribed - v_free) that hold it. Moving at v0, it is v0 times the impulse given to
+    the rest of the body, plus the kinetic energy of the jump."""
+    d = from_tetrahedra(*box_mesh((0.2, 0.2, 0.2), (4, 4, 4)), density=STEEL.density)
+    face = np.isclose(d.nodes.x[:, 0], 0.0)
+    v0 = 10.0
+    d.nodes.fixed[face, 0] = True
+    d.nodes.prescribed_velocity[face, 0] = v0
+    sim = Simulation(Problem(d.nodes, d.material_points, STEEL), threads=2)
+    imbalance, work = [], []
+    for _ in range(150):
+        sim.step()
+        e = sim.energies
+        imbalance.append(e["kinetic"] + e["internal_work"] - e["external_work"])
+        work.append(e["external_work"])
+    assert sim.energies["internal_work"] > 0.2 * sim.energies["external_work"] > 0
+    assert np.max(np.abs(imbalance)) / np.max(work) < 0.01
+    # the x-impulse the face gave, read off the momentum of the nodes it does not hold
+    free = ~face
+    impulse = np.sum(sim.nodes.mass[free] * sim.nodes.v[free, 0])
+    jump = 0.5 * np.sum(sim.nodes.mass[face]) * v0**2
+    assert sim.energies["external_work"] == pytest.approx(v0 * impulse + jump, rel=0.05)
+
+
 class PointLoads:
     """A traction that pushes each of some nodes with the same constant force [N]."""
 
