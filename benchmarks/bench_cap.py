@@ -1,6 +1,6 @@
 """Throughput of the cap run in its erosion-heavy regime, restarted from a checkpoint.
 
-``make`` runs the cap (``pyotm.cases.cap_problem``) from t = 0 to ``--t-us`` (default 20 us, when
+``make`` runs the cap (``pyotm.cases.cap.problem``) from t = 0 to ``--t-us`` (default 20 us, when
 fragments fly apart and points fail at every step) and leaves its checkpoint in ``--dir``.
 ``time`` restores that checkpoint ``--repeat`` times in fresh simulations, does one warm-up step
 (the first build of the epsilon-lists) and times ``--steps`` steps; it prints material-point
@@ -32,7 +32,7 @@ from pathlib import Path
 
 def make(args) -> None:
     from pyotm import config as configuration
-    from pyotm.cases import cap_problem
+    from pyotm.cases.cap import problem as cap_problem
     from pyotm.run import run_case
 
     overrides = {"resolution": {"preset": args.resolution},
@@ -73,7 +73,7 @@ def _transient_memory(sim, steps: int) -> float | None:
 
 def time_steps(args) -> list[dict]:
     from pyotm import config as configuration
-    from pyotm.cases import cap_problem
+    from pyotm.cases.cap import problem as cap_problem
     from pyotm.output.checkpoint import load_checkpoint
     from pyotm.solver import Simulation
 

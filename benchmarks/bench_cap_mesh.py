@@ -1,4 +1,4 @@
-"""Time and count the spherical-cap meshes of every preset (pyotm.cases.spherical_cap.PRESETS).
+"""Time and count the spherical-cap meshes of every preset (pyotm.cases.cap.spherical_cap.PRESETS).
 
 Usage: python benchmarks/bench_cap_mesh.py [preset ...]   (default: all presets)
 Prints, per preset: wall time of the mesh (lattice, relaxation, extrusion) and of
@@ -13,7 +13,7 @@ import timeit
 
 import numpy as np
 
-from pyotm.cases.spherical_cap import PRESETS, CapGeometry, tet_quality
+from pyotm.cases.cap.spherical_cap import PRESETS, CapGeometry, tet_quality
 from pyotm.discretisation import from_tetrahedra
 
 

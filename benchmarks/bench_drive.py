@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from pyotm.cases.spherical_cap import CapGeometry
+from pyotm.cases.cap.spherical_cap import CapGeometry
 
 
 def main():

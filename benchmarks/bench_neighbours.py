@@ -14,7 +14,7 @@ eps + skin/2 (old: ``count_neighbors`` against the listed count). The lists are 
 
     python benchmarks/bench_neighbours.py [--cells 26] [--cap fine] [--eps-scale 1 2.2]
                                           [--checkpoint DIR/checkpoint.npz] [--repeat 5]
-(``--cells 0``: no block; ``--cap``: cap meshes at rest, ``pyotm.cases.spherical_cap`` presets.)
+(``--cells 0``: no block; ``--cap``: cap meshes at rest, ``pyotm.cases.cap.spherical_cap`` presets.)
 """
 
 import argparse
@@ -93,20 +93,20 @@ def point_sets(args):
     h = 1e-3
     nodes, points = kuhn_lattice(max(args.cells, 1), h)
     if args.cells:
-        from pyotm.cases.cap_problem import material_point_spacing
+        from pyotm.cases.cap.problem import material_point_spacing
         yield (f"Kuhn block {args.cells}^3", nodes, points, np.full(len(points), h),
                np.zeros(len(points), dtype=bool), np.ones(len(points), dtype=bool),
                material_point_spacing(points))
     for resolution in args.cap:
-        from pyotm.cases.cap_problem import material_point_spacing
-        from pyotm.cases.spherical_cap import CapGeometry
+        from pyotm.cases.cap.problem import material_point_spacing
+        from pyotm.cases.cap.spherical_cap import CapGeometry
         d = CapGeometry().build(resolution, density=8000.0)
         mp = d.material_points
         yield (f"cap {resolution} at rest", d.nodes.x, mp.x, mp.spacing,
                np.zeros(len(mp), dtype=bool), np.ones(len(mp), dtype=bool),
                material_point_spacing(mp.x))
     if args.checkpoint:
-        from pyotm.cases.cap_problem import material_point_spacing
+        from pyotm.cases.cap.problem import material_point_spacing
         from pyotm.output.checkpoint import load_checkpoint
         n, mp, t, _, extra = load_checkpoint(args.checkpoint)
         yield (f"cap at {t * 1e6:.1f} us", n.x, mp.x, mp.spacing, mp.discarded,

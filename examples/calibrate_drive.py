@@ -19,7 +19,7 @@ import numpy as np
 from scipy.optimize import root_scalar
 
 from pyotm import config as configuration
-from pyotm.cases import cap_problem
+from pyotm.cases.cap import problem as cap_problem
 from pyotm.drive import CALIBRATED_C
 from pyotm.output.series import read_csv_series
 from pyotm.run import run_case

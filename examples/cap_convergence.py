@@ -1,4 +1,4 @@
-"""Mesh-convergence study of the cap from finished run directories (``pyotm.cases.cap_convergence``).
+"""Mesh-convergence study of the cap from finished run directories (``pyotm.cases.cap.convergence``).
 
     python examples/cap_convergence.py runs/tiny runs/default runs/fine [--png docs/images/cap_convergence.png]
 
@@ -9,7 +9,7 @@ witness velocity over the three finest runs) and writes the convergence plot.
 import argparse
 import sys
 
-from pyotm.cases.cap_convergence import markdown_table, plot, run_metrics
+from pyotm.cases.cap.convergence import markdown_table, plot, run_metrics
 from pyotm.errors import UserError
 
 

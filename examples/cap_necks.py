@@ -1,4 +1,4 @@
-"""Plastic strain and thickness along a circumference of a cap run (``pyotm.cases.cap_necks``).
+"""Plastic strain and thickness along a circumference of a cap run (``pyotm.cases.cap.necks``).
 
     python examples/cap_necks.py RUN_DIR [--band 70 75] [--from 20 --to 30] [--png RUN_DIR/cap_necks.png]
 
@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from pyotm.cases.cap_necks import (circumference_profiles, dominant_mode, full_circle,
+from pyotm.cases.cap.necks import (circumference_profiles, dominant_mode, full_circle,
                                    plot_profiles)
 from pyotm.errors import UserError
 

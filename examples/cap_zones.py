@@ -1,5 +1,5 @@
 """Where a cap run eroded, and where its fragments came from, by zones of the reference in-plane
-radius r0 (``pyotm.cases.cap_zones``).
+radius r0 (``pyotm.cases.cap.zones``).
 
     python examples/cap_zones.py runs/cap
 
@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from pyotm.cases.cap_zones import (ZONE_EDGES_M, erosion_by_zone, failure_strain_by_frame,
+from pyotm.cases.cap.zones import (ZONE_EDGES_M, erosion_by_zone, failure_strain_by_frame,
                                    fragments_by_zone, reference_radius)
 from pyotm.errors import UserError
 

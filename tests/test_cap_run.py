@@ -12,9 +12,9 @@ from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
 from pyotm import cli, config as configuration, run as pyotm_run
 from pyotm.cases import get_case
-from pyotm.cases.cap_problem import build, cap_drive_parameters
+from pyotm.cases.cap.problem import build, cap_drive_parameters
 from pyotm.drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT
-from pyotm.cases.cap_zones import (ZONE_EDGES_M, erosion_by_zone, failure_strain_by_frame,
+from pyotm.cases.cap.zones import (ZONE_EDGES_M, erosion_by_zone, failure_strain_by_frame,
                                    fragments_by_zone, point_data, reference_radius)
 from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
@@ -510,7 +510,7 @@ def test_a_run_too_big_for_the_memory_is_refused_before_it_is_built(tmp_path, ca
                                         {"spacing_m": 5e-3, "layers": 3},
                                         {"spacing_m": 2.5e-3, "layers": 1}])
 def test_the_size_estimate_is_the_size_of_the_built_cap(resolution):
-    from pyotm.cases.spherical_cap import CapGeometry
+    from pyotm.cases.cap.spherical_cap import CapGeometry
 
     config = configuration.validate(configuration.merge(
         configuration.defaults(), {"resolution": resolution}, "test"))

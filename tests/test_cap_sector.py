@@ -1,14 +1,14 @@
 """Known answers for a sector model of the cap: the 60- and 120-degree sector meshes
-(pyotm/cases/spherical_cap.py) and the symmetry planes of their cut faces (pyotm/symmetry.py)."""
+(pyotm/cases/cap/spherical_cap.py) and the symmetry planes of their cut faces (pyotm/symmetry.py)."""
 
 import numpy as np
 import pytest
 
 from pyotm import config
-from pyotm.cases import cap_problem
+from pyotm.cases.cap import problem as cap_problem
 from pyotm.cases.cap.observers import WitnessVelocity
-from pyotm.cases.cap_necks import full_circle
-from pyotm.cases.spherical_cap import CapGeometry, sector_triangulation, tet_quality
+from pyotm.cases.cap.necks import full_circle
+from pyotm.cases.cap.spherical_cap import CapGeometry, sector_triangulation, tet_quality
 from pyotm.discretisation import box_mesh, from_tetrahedra
 from pyotm.fragments import find_fragments
 from pyotm.material import NeoHookean

@@ -1,6 +1,6 @@
 """The cap's study tools on a `tiny` run and on data with known answers: the convergence table
-and observed order (pyotm.cases.cap_convergence), the circumferential profiles and their
-dominant mode (pyotm.cases.cap_necks), and the fragments figure (pyotm.output.fragments_figure)."""
+and observed order (pyotm.cases.cap.convergence), the circumferential profiles and their
+dominant mode (pyotm.cases.cap.necks), and the fragments figure (pyotm.output.fragments_figure)."""
 
 import json
 import math
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from pyotm import cli
-from pyotm.cases.cap_convergence import markdown_table, observed_order, plot, run_metrics
-from pyotm.cases.cap_necks import circumference_profiles, dominant_mode, plot_profiles
+from pyotm.cases.cap.convergence import markdown_table, observed_order, plot, run_metrics
+from pyotm.cases.cap.necks import circumference_profiles, dominant_mode, plot_profiles
 from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
 from pyotm.output.fragments_figure import plot_fragments

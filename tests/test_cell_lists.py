@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from pyotm import _kernels, maxent
 from pyotm._threads import using_threads
-from pyotm.cases.spherical_cap import CapGeometry
+from pyotm.cases.cap.spherical_cap import CapGeometry
 from pyotm.erosion import EpsilonNeighbours
 from pyotm.neighbours import (CellList, NodalNeighbourhoods, count_missing, transposed,
                               within_radius)

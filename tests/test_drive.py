@@ -8,7 +8,7 @@ from scipy.integrate import quad
 from scipy.spatial.transform import Rotation
 
 from pyotm import drive as D
-from pyotm.cases.spherical_cap import CapGeometry, disk_triangulation
+from pyotm.cases.cap.spherical_cap import CapGeometry, disk_triangulation
 from pyotm.discretisation import box_mesh, from_tetrahedra
 
 LITERAL = D.friedlander("paper-literal")

@@ -1,13 +1,13 @@
 """Known answers for the seeded thickness imperfection (pyotm/imperfection.py) and the imperfect
-spherical cap built from it (pyotm/cases/spherical_cap.py, pyotm/cases/cap_problem.py)."""
+spherical cap built from it (pyotm/cases/cap/spherical_cap.py, pyotm/cases/cap/problem.py)."""
 
 import numpy as np
 import pytest
 
 from pyotm import config
-from pyotm.cases import cap_problem
+from pyotm.cases.cap import problem as cap_problem
 from pyotm.cases.cap.observers import WitnessVelocity
-from pyotm.cases.spherical_cap import CapGeometry
+from pyotm.cases.cap.spherical_cap import CapGeometry
 from pyotm.imperfection import ThicknessImperfection
 
 

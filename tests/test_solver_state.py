@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pyotm import config as configuration
-from pyotm.cases.cap_problem import build
+from pyotm.cases.cap.problem import build
 from pyotm.output import checkpoint
 from pyotm.output.checkpoint import load_checkpoint, save_checkpoint
 from pyotm.solver import Simulation

@@ -1,10 +1,10 @@
-"""Known answers for the spherical-cap geometry (pyotm/cases/spherical_cap.py)."""
+"""Known answers for the spherical-cap geometry (pyotm/cases/cap/spherical_cap.py)."""
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from pyotm.cases.spherical_cap import (PRESETS, CapGeometry, disk_triangulation, prism_tetrahedra,
+from pyotm.cases.cap.spherical_cap import (PRESETS, CapGeometry, disk_triangulation, prism_tetrahedra,
                                        tet_quality)
 from pyotm.discretisation import tet_volumes
 from pyotm.fragments import find_fragments

@@ -3,8 +3,8 @@ material, boundary conditions and the quantities to record; the solver knows not
 (shared/design/ARCHITECTURE.md). ``pyotm cases`` lists them.
 
 - :mod:`pyotm.cases.cap` — the Campbell et al. (2007) explosively driven 304L spherical cap of
-  the paper, §3 (geometry in :mod:`~pyotm.cases.spherical_cap`, build in
-  :mod:`~pyotm.cases.cap_problem`).
+  the paper, §3 (geometry in :mod:`~pyotm.cases.cap.spherical_cap`, build in
+  :mod:`~pyotm.cases.cap.problem`).
 - :mod:`pyotm.cases.taylor` — the Taylor bar: a copper cylinder onto a rigid wall.
 - :mod:`pyotm.cases.kalthoff` — the Kalthoff–Winkler plate: edge impact, brittle eigenerosion.
 """

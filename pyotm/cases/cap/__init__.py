@@ -1,8 +1,8 @@
 """The cap case: the Campbell et al. (2007) explosively driven 304L spherical cap of Li,
 Pandolfi & Ortiz (2014), §3-4 (``pyotm run cap``).
 
-Its geometry and mesh are :mod:`pyotm.cases.spherical_cap`, the build from a configuration
-:mod:`pyotm.cases.cap_problem`, its observers (witness velocity, eq. 14; fragments, §4)
+Its geometry and mesh are :mod:`pyotm.cases.cap.spherical_cap`, the build from a configuration
+:mod:`pyotm.cases.cap.problem`, its observers (witness velocity, eq. 14; fragments, §4)
 :mod:`pyotm.cases.cap.observers`; docs/cap_case.md says where its results stand.
 """
 
@@ -29,12 +29,12 @@ TYPES = {"spacing_m": float, "layers": int, "imperfection_wavelength_min_m": flo
 
 def validate(config: dict) -> None:
     from ...config import check
-    from ..spherical_cap import PRESETS
+    from .spherical_cap import PRESETS
 
     check(config, "resolution", "preset", lambda v: v in PRESETS, f"one of {', '.join(PRESETS)}")
     check(config, "resolution", "spacing_m", lambda v: v > 0, "> 0 m")
     check(config, "resolution", "layers", lambda v: v >= 1, "an integer >= 1")
-    from ..spherical_cap import SECTORS_DEG
+    from .spherical_cap import SECTORS_DEG
 
     for key in ("radius_of_curvature_m", "in_plane_radius_m", "thickness_m"):
         check(config, "geometry", key, lambda v: v > 0, "> 0 m")
@@ -49,7 +49,7 @@ def validate(config: dict) -> None:
 
 
 def build(config: dict):
-    from ..cap_problem import build as build_cap
+    from .problem import build as build_cap
     return build_cap(config)
 
 
@@ -58,7 +58,7 @@ def estimate_size(config: dict) -> tuple[int, int] | None:
     a hexagonal lattice of the spacing on the disk of radius R alpha plus its boundary ring,
     ``layers + 1`` node layers and 3 tetrahedra (one material point each) per prism.  None where
     the geometry is invalid (the build then says why)."""
-    from ..spherical_cap import PRESETS
+    from .spherical_cap import PRESETS
 
     g, res = config["geometry"], config["resolution"]
     preset = PRESETS.get(res["preset"], {}) if res["spacing_m"] is None else {}

@@ -84,7 +84,7 @@ def build(config: dict) -> Case:
     from ...erosion import Eigenerosion
     from ...material import NeoHookean
     from ...solver import Problem
-    from ..cap_problem import material_point_spacing, points_per_ball
+    from ..cap.problem import material_point_spacing, points_per_ball
     from ...observers import ErosionFractions
     from .observers import CrackPath
 

@@ -103,8 +103,8 @@ def cylinder_mesh(length: float, radius: float, divisions: int, axial_ratio: flo
     """Vertices (N, 3) and tetrahedra (M, 4) of the quarter cylinder x, y >= 0, 0 <= z <=
     ``length`` of ``radius`` [m]: the quarter disk of :func:`quarter_disk_triangulation`
     extruded in ``round(length / (axial_ratio h))`` prism layers, h = ``radius / divisions``,
-    3 tetrahedra per prism (:func:`~pyotm.cases.spherical_cap.prism_tetrahedra`, conforming)."""
-    from ..spherical_cap import prism_tetrahedra
+    3 tetrahedra per prism (:func:`~pyotm.cases.cap.spherical_cap.prism_tetrahedra`, conforming)."""
+    from ..cap.spherical_cap import prism_tetrahedra
 
     h = radius / divisions
     points, triangles = quarter_disk_triangulation(radius, divisions)

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
-from ..errors import UserError
-from ..fragments import REPORTED_MIN_POINTS
-from ..output.series import read_csv_series
-from ..report import energy_balance_error
-from .cap_zones import fragments_of_origin, reference_radius
+from ...errors import UserError
+from ...fragments import REPORTED_MIN_POINTS
+from ...output.series import read_csv_series
+from ...report import energy_balance_error
+from .zones import fragments_of_origin, reference_radius
 
 #: times at which the eroded mass fraction is tabulated [s]
 EROSION_TIMES_S = (10e-6, 20e-6, 30e-6, 40e-6)

@@ -26,11 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import Delaunay, cKDTree
 
-from ..discretisation import Discretisation, from_tetrahedra, tet_volumes
-from ..drive import FacetPressure, friedlander
-from ..exposed_surface import ExposedSurfacePressure
-from ..imperfection import ThicknessImperfection
-from ..symmetry import SymmetryPlane
+from ...discretisation import Discretisation, from_tetrahedra, tet_volumes
+from ...drive import FacetPressure, friedlander
+from ...exposed_surface import ExposedSurfacePressure
+from ...imperfection import ThicknessImperfection
+from ...symmetry import SymmetryPlane
 
 #: Named resolutions: in-plane lattice spacing [m] and prism layers through the thickness.
 #: Counts (nodes, material points) are listed in docs/spherical_cap.md. Every preset keeps the

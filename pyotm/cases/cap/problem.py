@@ -1,6 +1,6 @@
 """The Campbell spherical-cap fragmentation case (paper §3-4) assembled from a configuration.
 
-Geometry and the drive come from :mod:`pyotm.cases.spherical_cap` and :mod:`pyotm.drive`, the
+Geometry and the drive come from :mod:`pyotm.cases.cap.spherical_cap` and :mod:`pyotm.drive`, the
 material is :class:`pyotm.material.Steel304L`, fracture is :class:`pyotm.erosion.Eigenerosion`.
 Seizing contact between fragments needs nothing here: nodes shared by fragments that touch
 cancel their relative momentum (paper §2).
@@ -11,16 +11,16 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT, audit_drive
-from ..erosion import Eigenerosion, epsilon_geometric_mean
-from ..errors import UserError
-from ..material import Steel304L
-from ..material.steel import PARAMETERS as MATERIAL_PARAMETERS
-from ..solver import Problem
-from ..imperfection import ThicknessImperfection
-from ..observers import ErosionFractions
-from .base import Case
-from .cap.observers import Fragments, WitnessVelocity
+from ...drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT, audit_drive
+from ...erosion import Eigenerosion, epsilon_geometric_mean
+from ...errors import UserError
+from ...material import Steel304L
+from ...material.steel import PARAMETERS as MATERIAL_PARAMETERS
+from ...solver import Problem
+from ...imperfection import ThicknessImperfection
+from ...observers import ErosionFractions
+from ..base import Case
+from .observers import Fragments, WitnessVelocity
 from .spherical_cap import CapGeometry
 
 #: Campbell et al. (2007), as quoted by the paper and shared/design/VALIDATION.md (SI units).

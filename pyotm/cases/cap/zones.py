@@ -15,12 +15,12 @@ import numpy as np
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
-from .. import config as configuration
-from ..errors import UserError
-from ..fragments import REPORTED_MIN_POINTS
-from ..output.series import read_csv_series
-from ..output.vtk import read_pvd
-from .cap_problem import build
+from ... import config as configuration
+from ...errors import UserError
+from ...fragments import REPORTED_MIN_POINTS
+from ...output.series import read_csv_series
+from ...output.vtk import read_pvd
+from .problem import build
 
 #: zone edges [m]: the pulverised centre of the paper (40 % of the mass, r0 < 58 mm) and the ring
 ZONE_EDGES_M = (0.0, 0.040, 0.060, 0.070, 0.080, 0.0921)

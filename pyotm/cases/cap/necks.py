@@ -19,9 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
-from ..output.vtk import read_pvd
-from .cap_zones import point_data, reference_positions
+from ...errors import UserError
+from ...output.vtk import read_pvd
+from .zones import point_data, reference_positions
 
 
 @dataclass
@@ -75,14 +75,14 @@ def circumference_profiles(run_dir, band_m=(0.070, 0.075), bins: int = 360,
     if np.count_nonzero(in_band) < bins:
         raise UserError(f"the band r0 in [{band_m[0] * 1e3:g}, {band_m[1] * 1e3:g}) mm holds "
                         f"{np.count_nonzero(in_band)} points, fewer than the {bins} bins")
-    from .. import config as configuration
+    from ... import config as configuration
     config = configuration.validate(configuration.load_toml(run_dir / "config.toml"))
     if thickness_m is None:
         thickness_m = config["geometry"]["thickness_m"]
     sector = float(config["geometry"]["sector_deg"])
     reference_thickness = np.full(int(np.count_nonzero(in_band)), thickness_m)
     if config["geometry"]["thickness_imperfection_rms"] > 0:  # the seeded plate's own thickness
-        from .cap_problem import cap_imperfection
+        from .problem import cap_imperfection
         from .spherical_cap import CapGeometry
         g = config["geometry"]
         geometry = CapGeometry(radius_of_curvature=g["radius_of_curvature_m"],
