@@ -212,6 +212,12 @@ def _main(args) -> int:
             print(list_cases(), end="")
             return 0
         if args.command == "run":
+            from .launch import launched_ranks, one_rank_message
+            size, rank = launched_ranks()
+            if size > 1:  # every rank would run the whole problem into the same directory
+                if rank == 0:
+                    print(f"pyotm: error: {one_rank_message(size)}", file=sys.stderr)
+                return 2
             out = args.resume or args.out or (default_out(args.case) if args.case else None)
         else:
             out = args.run_dir
