@@ -1,5 +1,5 @@
 """The tension-only energy of the Neo-Hookean solid (``NeoHookean(..., erosion_energy="tensile")``,
-fortran/elastic.f90 ``neo_hookean_tensile``): the W eigenerosion reads is the tensile part W+ of
+fortran/elastic.f90 ``neo_hookean``, ``tensile = 1``): the W eigenerosion reads is the tensile part W+ of
 the spectral split in principal stretches, the stress is unchanged. Known answers: zero in
 compression, all of W in hydrostatic tension, the closed form in uniaxial stress and its
 small-strain limit (Miehe et al. 2010), continuity, the numpy twin to round-off."""

@@ -13,8 +13,8 @@ from .._threads import using_threads
 from .steel import skip_mask
 
 
-#: the choices of ``NeoHookean.erosion_energy``: the kernel of each
-EROSION_ENERGIES = {"total": "neo_hookean", "tensile": "neo_hookean_tensile"}
+#: the choices of ``NeoHookean.erosion_energy``: the kernel's ``tensile`` switch of each
+EROSION_ENERGIES = {"total": 0, "tensile": 1}
 
 
 @dataclass(frozen=True)
@@ -60,9 +60,9 @@ class NeoHookean:
                skip=None) -> None:
         """Cauchy stress and strain-energy density (W or W+, ``erosion_energy``) at ``F_new``
         (the model has no history); points of the bool mask ``skip`` are left untouched."""
-        kernel = getattr(_kernels, EROSION_ENERGIES[self.erosion_energy])
         with using_threads(threads):
-            kernel(self.shear_modulus, self.lame_lambda, F_new.T,
+            _kernels.neo_hookean(self.shear_modulus, self.lame_lambda,
+                                 EROSION_ENERGIES[self.erosion_energy], F_new.T,
                                  skip_mask(skip, len(F_new)), stress.T, energy_density)
 
     def wave_speed(self, internal) -> float:
