@@ -26,9 +26,9 @@ PAPER_LITERAL = {"P_max": 33.3e9, "f": 1.745, "T_max": 10.4e-6, "T_p": 2500e-6, 
 #: terminal witness velocity, eq. (14), is 1.8 km/s (docs/drive.md records the fit and its runs;
 #: docs/cap_case.md the velocities it gives at each resolution, a result, not refitted). The
 #: rigid-impulse estimate (:func:`rigid_impulse_estimate_of_c`) is 370.4.
-CALIBRATED_C = 261.44
+CALIBRATED_C = 300.0
 #: the resolution preset and criterion at which CALIBRATED_C was fitted (summary.json records it)
-CALIBRATED_C_FITTED_AT = "default, with the fracture criterion before the incremental W"
+CALIBRATED_C_FITTED_AT = "paper, 60 degree sector, with the incremental W (eps = sqrt(s L), C = 0.476)"
 
 #: Chemical energy of the charge, W of eq. (9) as printed (5049 kJ) [J]; 912.5 g x 5.5 kJ/g
 #: would give 5018.75 kJ (see docs/drive.md).

@@ -66,10 +66,15 @@ CAP_TINY_AT_CE1D6D8 = {"n_steps": 325, "t_end_s": 4.004470155430793e-05,
                        "drive_work_J": 1127358.9455130254, "explosive_energy_J": 5049000.0}
 
 
-def test_the_cap_gives_the_numbers_it_gave_before_the_case_registry(tiny_run):
+def test_the_cap_gives_the_numbers_it_gave_before_the_case_registry(tmp_path):
     """Same steps and counts, the same numbers to round-off (the kernels sum in one order
-    whatever the thread count; this machine gives them bit for bit)."""
-    summary = json.loads((tiny_run / "summary.json").read_text())
+    whatever the thread count), with the drive constant of ce1d6d8 (c = 261.44, since refitted
+    at the paper's resolution)."""
+    config = tmp_path / "c.toml"
+    config.write_text("[drive]\nc = 261.44\n")
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--config", str(config), "--frames", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
     for key, value in CAP_TINY_AT_CE1D6D8.items():
         assert summary[key] == pytest.approx(value, rel=1e-12, abs=0), key
 
