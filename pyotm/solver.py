@@ -116,7 +116,8 @@ class Simulation:
                           lambda self, value: setattr(self.state, "step", value))
     external_work = property(lambda self: self.state.external_work,
                              lambda self, value: setattr(self.state, "external_work", value),
-                             doc="work of the tractions up to the start of the last step [J]")
+                             doc="work of the tractions and prescribed velocities up to the "
+                                 "start of the last step [J]")
     internal_work = property(lambda self: self.state.internal_work,
                              lambda self, value: setattr(self.state, "internal_work", value),
                              doc="work done on all material points, sum V0 int P : dF [J]")
@@ -172,23 +173,22 @@ class Simulation:
                 traction.add_nodal_forces(self.time, nodes.x, external, mp.failed)
             has_mass = nodes.mass > 0
             external[~has_mass] = 0.0  # a node without mass carries no load
-            self._spread_light_loads()
+            self._spread_light_loads(mass_weight)
             self.force += external
             self.acceleration = np.zeros_like(nodes.x)
             self.acceleration[has_mass] = self.force[has_mass] / nodes.mass[has_mass, None]
 
-    def _spread_light_loads(self) -> None:
+    def _spread_light_loads(self, mass_weight: np.ndarray) -> None:
         """Move the external load of a node too light to carry it onto the material that lumps
         its mass there.
 
         A traction is applied at the vertices of its facets, whose lumped mass comes through
         the max-ent shape functions of the points around them; where those points are far (a
         face of an eroded pocket), a vertex may carry almost no mass while its share of the
-        pressure stays finite, and it then flies off (at `fine` with a seeded imperfection, a
-        node of 3e-10 kg under 1 kN reached 150 km/s and inverted the intact point it hit). A
-        loaded node is too light when its mass is below ``LIGHT_NODE_FRACTION`` of the median
-        mass of the loaded nodes (in the `default` cap the lightest loaded node has 0.31 of it
-        at 20 us and 0.96 before 4.4 us; in the seeded `fine` cap at 23 us, 3e-5 to 4e-4). Its
+        pressure stays finite, and it then flies off into the intact material (docs/algorithm.md
+        records the case). A loaded node is too light when its mass is below
+        ``LIGHT_NODE_FRACTION`` of the median mass of the loaded nodes. ``mass_weight (M,)`` is
+        the mass each point lumps (zero for discarded points). The node's
         load then goes to the points p that lump its mass, in proportion to their share
         ``N_a(x_p) m_p / m_a``, and from each through its shape functions to its nodes:
         ``f_b += sum_p (N_a(x_p) m_p / m_a) N_b(x_p) f_a``, which keeps the total force (the
@@ -201,7 +201,6 @@ class Simulation:
         if not len(light):
             return
         shape = self.shape
-        mass_weight = np.where(self.discarded, 0.0, self.material_points.mass)
         moved = f[light].copy()
         f[light] = 0.0
         # the CSR entries on the light nodes, and their points (one pass over the rows)
@@ -209,8 +208,8 @@ class Simulation:
         on_rows = np.searchsorted(shape.indptr, on_light, side="right") - 1
         on_nodes = shape.indices[on_light]
         for a, load in zip(light, moved):
-            entries = on_light[on_nodes == a]
-            rows = on_rows[on_nodes == a]
+            on_a = on_nodes == a
+            entries, rows = on_light[on_a], on_rows[on_a]
             share = shape.values[entries] * mass_weight[rows]
             keep = share > 0
             share, rows = share[keep] / share[keep].sum(), rows[keep]

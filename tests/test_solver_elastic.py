@@ -153,6 +153,18 @@ class ConstantPressure:
         return np.full(np.shape(r), self.p0)
 
 
+def worst_energy_imbalance(sim, steps: int) -> float:
+    """Largest |kinetic + P : dF work - external work| over ``steps`` steps, over the peak
+    external work (the work oscillates: scale by its peak)."""
+    imbalance, work = [], []
+    for _ in range(steps):
+        sim.step()
+        e = sim.energies
+        imbalance.append(e["kinetic"] + e["internal_work"] - e["external_work"])
+        work.append(e["external_work"])
+    return float(np.max(np.abs(imbalance)) / np.max(work))
+
+
 def test_energy_balance_of_a_block_pushed_by_a_pressure():
     """Work of a pressure on one face of a block held at the opposite face = kinetic energy +
     work done on the material (P : dF), step by step, within 1% (trapezoidal bookkeeping,
@@ -165,15 +177,8 @@ def test_energy_balance_of_a_block_pushed_by_a_pressure():
     drive = FacetPressure(d.facets[on_face], ConstantPressure(1e8), owners=d.facet_owner[on_face])
     d.nodes.fixed[np.isclose(x[:, 0], 0.2), 0] = True  # held at x = L: compressed, not flung
     sim = Simulation(Problem(d.nodes, d.material_points, STEEL, tractions=[drive]), threads=2)
-    imbalance, work = [], []
-    for _ in range(150):
-        sim.step()
-        e = sim.energies
-        imbalance.append(e["kinetic"] + e["internal_work"] - e["external_work"])
-        work.append(e["external_work"])
-    worst = np.max(np.abs(imbalance)) / np.max(work)  # the work oscillates: scale by its peak
+    assert worst_energy_imbalance(sim, 150) < 0.01
     assert sim.energies["internal_work"] > 0.2 * sim.energies["external_work"] > 0
-    assert worst < 0.01
 
 
 def test_energy_balance_of_a_block_driven_at_a_prescribed_velocity():
@@ -188,14 +193,8 @@ def test_energy_balance_of_a_block_driven_at_a_prescribed_velocity():
     d.nodes.fixed[face, 0] = True
     d.nodes.prescribed_velocity[face, 0] = v0
     sim = Simulation(Problem(d.nodes, d.material_points, STEEL), threads=2)
-    imbalance, work = [], []
-    for _ in range(150):
-        sim.step()
-        e = sim.energies
-        imbalance.append(e["kinetic"] + e["internal_work"] - e["external_work"])
-        work.append(e["external_work"])
+    assert worst_energy_imbalance(sim, 150) < 0.01
     assert sim.energies["internal_work"] > 0.2 * sim.energies["external_work"] > 0
-    assert np.max(np.abs(imbalance)) / np.max(work) < 0.01
     # the x-impulse the face gave, read off the momentum of the nodes it does not hold
     free = ~face
     impulse = np.sum(sim.nodes.mass[free] * sim.nodes.v[free, 0])
