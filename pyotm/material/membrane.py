@@ -58,35 +58,47 @@ def equibiaxial_membrane(model, rate: float, strain: float, steps: int = 400,
     log3 = 0.0
     for k in range(steps):
         e = (k + 1) * de
-        trial = {}
-
-        def sigma33(l3):
-            state = copy.deepcopy(internal)
-            F = np.diag([math.exp(e), math.exp(e), math.exp(l3)])[None]
-            stress, w = np.zeros((1, 3, 3)), np.zeros(1)
-            model.update(F_old, F, dt, state, stress, w)
-            trial[l3] = (F, state, stress, w)
-            return stress[0, 2, 2], abs(stress[0, 0, 0])
-
-        a, b = log3 - 2.0 * de, log3 - 2.0 * de + 1e-6
-        fa, _ = sigma33(a)
-        fb, scale = sigma33(b)
-        for _ in range(60):
-            if abs(fb) <= tol * max(scale, 1.0):
-                break
-            if fb == fa:
-                raise RuntimeError(f"plane-stress secant stalled at e = {e!r}: sigma_33 = {fb!r} Pa")
-            a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
-            fb, scale = sigma33(b)
-        else:
-            raise RuntimeError(f"plane-stress iteration did not converge at e = {e!r}")
-        F, internal, stress, w = trial[b]
-        log3, F_old = b, F
-        record["strain"][k], record["thickness_strain"][k] = e, b
+        F_old, internal, stress, w, log3 = plane_stress_step(model, internal, F_old, e, e, dt,
+                                                             log3 - 2.0 * de, tol)
+        record["strain"][k], record["thickness_strain"][k] = e, log3
         record["stress"][k], record["energy_density"][k] = stress[0], w[0]
         record["plastic_strain"][k] = internal["plastic_strain"][0]
         record["temperature"][k] = internal["temperature"][0]
     return MembraneHistory(**record)
+
+
+def plane_stress_step(model, internal, F_old, e1: float, e2: float, dt: float,
+                      log3_start: float, tol: float = 1e-9):
+    """One update of one point of ``model`` from ``internal`` (not modified) and ``F_old``
+    (1,3,3) to ``F = diag(e^e1, e^e2, λ3)`` over ``dt`` [s], with ``λ3`` solved so that
+    ``σ33 = 0`` to ``tol`` × |σ11| (secant on ``ln λ3`` from ``log3_start``, each trial an update
+    from the state at the start of the step). Returns ``(F, state, stress, W, ln λ3)``: the
+    (1,3,3) deformation gradient, the updated copy of the state, the Cauchy stress (1,3,3) [Pa]
+    and W (1,) [J/m^3 of reference volume]."""
+    trial = {}
+
+    def sigma33(l3):
+        state = copy.deepcopy(internal)
+        F = np.diag([math.exp(e1), math.exp(e2), math.exp(l3)])[None]
+        stress, w = np.zeros((1, 3, 3)), np.zeros(1)
+        model.update(F_old, F, dt, state, stress, w)
+        trial[l3] = (F, state, stress, w)
+        return stress[0, 2, 2], abs(stress[0, 0, 0])
+
+    a, b = log3_start, log3_start + 1e-6
+    fa, _ = sigma33(a)
+    fb, scale = sigma33(b)
+    for _ in range(60):
+        if abs(fb) <= tol * max(scale, 1.0):
+            break
+        if fb == fa:
+            raise RuntimeError(f"plane-stress secant stalled at e = ({e1!r}, {e2!r}): "
+                               f"sigma_33 = {fb!r} Pa")
+        a, b, fa = b, b - fb * (b - a) / (fb - fa), fb
+        fb, scale = sigma33(b)
+    else:
+        raise RuntimeError(f"plane-stress iteration did not converge at e = ({e1!r}, {e2!r})")
+    return (*trial[b], b)
 
 
 def strain_at_energy(history: MembraneHistory, energy_density: float) -> float:
