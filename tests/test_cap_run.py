@@ -15,7 +15,9 @@ from pyotm.cases import get_case
 from pyotm.cases.cap.problem import build, cap_drive_parameters
 from pyotm.drive import CALIBRATED_C, CALIBRATED_C_FITTED_AT
 from pyotm.cases.cap.zones import (ZONE_EDGES_M, erosion_by_zone, failure_strain_by_frame,
-                                   fragments_by_zone, point_data, reference_radius)
+                                   fragments_by_zone, plastic_stretches, point_data,
+                                   reference_positions, reference_radius, sphere_centre,
+                                   strain_path_by_zone)
 from pyotm.errors import UserError
 from pyotm.output.checkpoint import load_checkpoint
 from pyotm.output.vtk import read_pvd
@@ -100,6 +102,45 @@ def test_zones_of_the_cap_add_up_to_the_whole(tiny_run):
         assert sum(z["fragments"] for z in by_zone) == np.count_nonzero(fragments["n_points"] >= n)
     with pytest.raises(UserError, match="config.toml"):
         reference_radius(tiny_run / "frames")
+
+
+def test_plastic_stretches_of_a_known_shell_deformation():
+    """Fp stretching the meridional, hoop and normal fibres of a spherical shell by known
+    factors (and any rotation after it) is read back as their logs, at random points and on the
+    axis."""
+    rng = np.random.default_rng(3)
+    R, centre = 0.2, np.array([0.0, 0.0, -0.2])
+    theta, phi = rng.uniform(0, 0.5, 50), rng.uniform(0, 2 * np.pi, 50)
+    theta[0] = 0.0                                             # the pole
+    normal = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                       np.cos(theta)], axis=1)
+    x0 = centre + R * normal
+    hoop = np.stack([-np.sin(phi), np.cos(phi), np.zeros(50)], axis=1)
+    hoop[0] = (1.0, 0.0, 0.0)
+    meridian = np.cross(hoop, normal)
+    logs = rng.uniform(-0.5, 0.5, (50, 3))
+    Fp = sum(np.exp(logs[:, i])[:, None, None] * np.einsum("pi,pj->pij", e, e)
+             for i, e in enumerate((meridian, hoop, normal)))
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    np.testing.assert_allclose(plastic_stretches(x0, centre, Fp), logs, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(plastic_stretches(x0, centre, q @ Fp), logs, rtol=0, atol=1e-12)
+
+
+def test_strain_path_of_the_tiny_cap(tiny_run):
+    """strain_path_by_zone: one row per frame, zero at t = 0, and the zones' mean plastic strains
+    are those of plastic_stretches over their intact points."""
+    x0 = reference_positions(tiny_run)
+    rows = strain_path_by_zone(tiny_run, x0)
+    assert len(rows) == 5 and all(abs(z["hoop"]) < 1e-15 for z in rows[0]["zones"])
+    time, _, file = [f for f in read_pvd(tiny_run / "cap.pvd") if f[1] == "material_points"][-1]
+    data = point_data(tiny_run / file)
+    strain = plastic_stretches(x0, sphere_centre(tiny_run), data["Fp"].reshape(-1, 3, 3))
+    r0 = np.hypot(x0[:, 0], x0[:, 1])
+    sel = ~data["failed"].astype(bool) & (r0 >= ZONE_EDGES_M[-2])
+    last = rows[-1]["zones"][-1]
+    assert rows[-1]["t_s"] == time and last["n_intact"] == sel.sum() > 0
+    assert last["hoop"] == pytest.approx(strain[sel, 1].mean(), rel=1e-12)
+    assert last["hoop"] > 0 and last["normal"] < 0 and -1 <= last["path_ratio"] <= 1
 
 
 def test_frames_read_back_with_vtk(tiny_run):

@@ -37,6 +37,62 @@ def reference_positions(run_dir) -> np.ndarray:
     return build(config).problem.material_points.x
 
 
+def sphere_centre(run_dir) -> np.ndarray:
+    """Centre (3,) of the cap's spheres [m] (docs/spherical_cap.md: the reference surface of
+    radius R passes through the origin at the pole, the centre is at (0, 0, -R))."""
+    config = configuration.validate(configuration.load_toml(Path(run_dir) / "config.toml"))
+    return np.array([0.0, 0.0, -config["geometry"]["radius_of_curvature_m"]])
+
+
+def plastic_stretches(x0: np.ndarray, centre: np.ndarray, Fp: np.ndarray) -> np.ndarray:
+    """(M, 3) plastic log stretches ln |Fp e| of the reference fibres e along the meridian, the
+    hoop and the shell normal at each reference position ``x0`` (M, 3) of a spherical shell of
+    ``centre``; ``Fp`` (M, 3, 3). Plastic strains dominate the elastic ones by 10^2-10^3 in the
+    cap, so these are its strain path: hoop-dominated where meridional / hoop < 1."""
+    normal = x0 - centre
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    hoop = np.stack([-x0[:, 1], x0[:, 0], np.zeros(len(x0))], axis=1)
+    length = np.linalg.norm(hoop, axis=1)
+    at_axis = length < 1e-12 * np.linalg.norm(centre)
+    hoop[at_axis] = (1.0, 0.0, 0.0)      # on the axis any tangent serves
+    length[at_axis] = 1.0
+    hoop /= length[:, None]
+    meridian = np.cross(hoop, normal)
+    return np.stack([np.log(np.linalg.norm(np.einsum("pij,pj->pi", Fp, e), axis=1))
+                     for e in (meridian, hoop, normal)], axis=1)
+
+
+def strain_path_by_zone(run_dir, x0: np.ndarray, edges=ZONE_EDGES_M) -> list[dict]:
+    """For each material-point frame: ``t_s`` and ``zones``, one dict per zone of r0 with the
+    mean plastic log strains of its intact points along the ``meridional``, ``hoop`` and
+    ``normal`` directions (:func:`plastic_stretches`), their ``path_ratio`` (the minor over the
+    major in-plane strain: 1 equibiaxial, 0 plane strain) and ``n_intact``."""
+    run_dir = Path(run_dir)
+    centre = sphere_centre(run_dir)
+    r0 = np.hypot(x0[:, 0], x0[:, 1])
+    zone = _zones(r0, np.asarray(edges))
+    rows = []
+    for time, name, file in read_pvd(run_dir / "cap.pvd"):
+        if name != "material_points":
+            continue
+        data = point_data(run_dir / file)
+        if len(data["mass"]) != len(x0):
+            raise UserError(f"{file} has {len(data['mass'])} material points; the run's "
+                            f"discretisation has {len(x0)}")
+        strain = plastic_stretches(x0, centre, data["Fp"].reshape(-1, 3, 3))
+        intact = ~data["failed"].astype(bool)
+        zones = []
+        for k in range(len(edges) - 1):
+            sel = intact & (zone == k)
+            mean = strain[sel].mean(axis=0) if sel.any() else np.full(3, np.nan)
+            major, minor = max(mean[0], mean[1]), min(mean[0], mean[1])
+            zones.append({"meridional": float(mean[0]), "hoop": float(mean[1]),
+                          "normal": float(mean[2]), "n_intact": int(sel.sum()),
+                          "path_ratio": float(minor / major) if major > 0 else float("nan")})
+        rows.append({"t_s": time, "zones": zones})
+    return rows
+
+
 def reference_radius(run_dir) -> np.ndarray:
     """(M,) reference in-plane radius r0 of each material point of the run [m]."""
     x0 = reference_positions(run_dir)
