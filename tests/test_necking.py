@@ -1,6 +1,8 @@
 """The Marciniak–Kuczynski analysis (pyotm.material.necking): its known answers."""
 
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,3 +76,29 @@ def test_invalid_arguments_are_named(kwargs, name):
     args = {"rate": 1e4, "strain": 0.5, "f0": 0.99} | kwargs
     with pytest.raises(ValueError, match=name):
         marciniak_kuczynski(Steel304L(), **args)
+
+
+# --- the strip study of benchmarks/necking_strip.py -------------------------------------------
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+import necking_strip  # noqa: E402
+
+
+def test_localisation_is_a_runaway_of_the_centre_not_a_passing_wave():
+    """localisation_strain: a centre that runs away from e* = 0.2 while the bulk stops is found
+    at e* to one window; an oscillation of the centre about the bulk (a stress wave) is not."""
+    t = np.linspace(0.0, 40e-6, 8001)
+    nominal = necking_strip.RATE * t
+    bulk = np.minimum(nominal, 0.2)
+    centre = bulk + 20 * np.maximum(nominal - 0.2, 0.0)
+    assert abs(necking_strip.localisation_strain(t, bulk, centre) - 0.2) <= 0.005
+    wave = nominal + 0.01 * np.sin(2 * np.pi * t / 0.4e-6)
+    assert math.isnan(necking_strip.localisation_strain(t, nominal, wave))
+
+
+def test_strip_without_a_groove_stretches_uniformly():
+    """The strip's set-up: without a groove its centre and its ends strain alike (no stress
+    gradient is needed by the uniform solution), and nothing localises."""
+    r = necking_strip.run(4, 0.0, strain_max=0.1, aspect=1.0)
+    assert r["bulk_strain_end"] >= 0.1
+    assert abs(r["centre_strain_end"] - r["bulk_strain_end"]) < 0.005
+    assert math.isnan(r["limit_strain"])
