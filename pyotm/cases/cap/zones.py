@@ -37,6 +37,20 @@ def reference_positions(run_dir) -> np.ndarray:
     return build(config).problem.material_points.x
 
 
+def material_point_frames(run_dir, m: int):
+    """``(time [s], point data)`` of each material-point frame of the run, in order; a frame
+    whose point count is not the discretisation's ``m`` is a one-line UserError."""
+    run_dir = Path(run_dir)
+    for time, name, file in read_pvd(run_dir / "cap.pvd"):
+        if name != "material_points":
+            continue
+        data = point_data(run_dir / file)
+        if len(data["mass"]) != m:
+            raise UserError(f"{file} has {len(data['mass'])} material points; the run's "
+                            f"discretisation has {m}")
+        yield time, data
+
+
 def sphere_centre(run_dir) -> np.ndarray:
     """Centre (3,) of the cap's spheres [m] (docs/spherical_cap.md: the reference surface of
     radius R passes through the origin at the pole, the centre is at (0, 0, -R))."""
@@ -72,13 +86,7 @@ def strain_path_by_zone(run_dir, x0: np.ndarray, edges=ZONE_EDGES_M) -> list[dic
     r0 = np.hypot(x0[:, 0], x0[:, 1])
     zone = _zones(r0, np.asarray(edges))
     rows = []
-    for time, name, file in read_pvd(run_dir / "cap.pvd"):
-        if name != "material_points":
-            continue
-        data = point_data(run_dir / file)
-        if len(data["mass"]) != len(x0):
-            raise UserError(f"{file} has {len(data['mass'])} material points; the run's "
-                            f"discretisation has {len(x0)}")
+    for time, data in material_point_frames(run_dir, len(x0)):
         strain = plastic_stretches(x0, centre, data["Fp"].reshape(-1, 3, 3))
         intact = ~data["failed"].astype(bool)
         zones = []
@@ -116,17 +124,10 @@ def _zones(r0: np.ndarray, edges) -> np.ndarray:
 def erosion_by_zone(run_dir, r0: np.ndarray, edges=ZONE_EDGES_M) -> list[dict]:
     """For each material-point frame: ``t_s``, ``eroded_mass_fraction`` (whole cap) and
     ``zones``, the eroded mass fraction of each zone [-]."""
-    run_dir = Path(run_dir)
     zone = _zones(r0, np.asarray(edges))
     rows = []
-    for time, name, file in read_pvd(run_dir / "cap.pvd"):
-        if name != "material_points":
-            continue
-        data = point_data(run_dir / file)
+    for time, data in material_point_frames(run_dir, len(r0)):
         mass, failed = data["mass"], data["failed"].astype(bool)
-        if len(mass) != len(r0):
-            raise UserError(f"{file} has {len(mass)} material points; the run's discretisation "
-                            f"has {len(r0)}")
         total = np.bincount(zone, mass, minlength=len(edges) - 1)
         eroded = np.bincount(zone, mass * failed, minlength=len(edges) - 1)
         rows.append({"t_s": time, "eroded_mass_fraction": float(eroded.sum() / total.sum()),
@@ -142,15 +143,8 @@ def failure_strain_by_frame(run_dir, r0: np.ndarray) -> list[dict]:
     ``intact_plastic_strain`` (that of the points of the same r0 range that stay intact), and
     ``n_intact``. Equal strains say that the points fail where their whole band has reached
     the failure strain (a front), not where the strain has localised."""
-    run_dir = Path(run_dir)
-    frames = [(time, file) for time, name, file in read_pvd(run_dir / "cap.pvd")
-              if name == "material_points"]
     rows, previous = [], None
-    for time, file in frames:
-        data = point_data(run_dir / file)
-        if len(data["mass"]) != len(r0):
-            raise UserError(f"{file} has {len(data['mass'])} material points; the run's "
-                            f"discretisation has {len(r0)}")
+    for time, data in material_point_frames(run_dir, len(r0)):
         failed = data["failed"].astype(bool)
         if previous is not None:
             t0, before = previous
