@@ -77,9 +77,8 @@ def marciniak_kuczynski(model, rate: float, strain: float, f0: float, path_ratio
     de = strain / steps
     dt = de / rate
     names = ("strain", "groove_strain", "thickness_ratio", "bulk_thickness_strain",
-             "bulk_energy_density",
-             "groove_energy_density", "bulk_plastic_strain", "groove_plastic_strain",
-             "groove_temperature")
+             "bulk_energy_density", "groove_energy_density", "bulk_plastic_strain",
+             "groove_plastic_strain", "groove_temperature")
     record = {name: np.zeros(steps) for name in names}
     bulk = (np.eye(3)[None].copy(), model.initial_state(1), 0.0)   # F, state, ln λ3
     groove = (np.eye(3)[None].copy(), model.initial_state(1), 0.0)
