@@ -45,12 +45,17 @@ RATE = 1e4
 PERSISTENT_WINDOWS = 3
 
 
-def strip(layers: int, groove: float, aspect: float = 1.0, inertia: float = 1.0):
+def strip(layers: int, groove: float, aspect: float = 1.0, inertia: float = 1.0,
+          path_ratio: float = 0.0):
     """The strip with ``layers`` cells through the thickness, cells ``aspect`` times as long in
     x as they are thick. ``inertia`` scales the density and divides the specific heat by the
     same factor: the same law (the heating dT = beta dW^p / (rho0 c_v), the Mie-Gruneisen terms
     and the moduli keep rho0 c_v and rho0 c0^2), less inertia (0.01: the quasi-static limit of
-    the same strip). Returns the problem, the mask of the end nodes and the cell length."""
+    the same strip). ``path_ratio`` rho: every node's y-velocity is prescribed to
+    rho rate (y - w/2), the strip's width stretching rho times as fast as its length at the
+    start (0: plane strain; 1: equibiaxial), the same in the groove as in the bulk, as M-K's
+    compatibility along the groove. Returns the problem, the mask of the end nodes and the cell
+    length."""
     h = THICKNESS_M / layers
     nx = max(4, 2 * int(round(0.5 * LENGTH_M / (aspect * h))))
     vertices, tets = box_mesh((LENGTH_M, h, THICKNESS_M), (nx, 1, layers))
@@ -62,7 +67,9 @@ def strip(layers: int, groove: float, aspect: float = 1.0, inertia: float = 1.0)
                       c0=base.c0 / math.sqrt(inertia))
     disc = from_tetrahedra(vertices, tets, steel.density)
     nodes, mp = disc.nodes, disc.material_points
-    nodes.fixed[:, 1] = True                                   # plane strain
+    nodes.fixed[:, 1] = True                                   # the width's stretch
+    nodes.v[:, 1] = path_ratio * RATE * (vertices[:, 1] - 0.5 * h)
+    nodes.prescribed_velocity[:, 1] = nodes.v[:, 1]
     ends = (x == 0.0) | (x == LENGTH_M)
     nodes.fixed[ends, 0] = True
     nodes.v[:, 0] = RATE * (x - 0.5 * LENGTH_M)
@@ -89,8 +96,11 @@ def localisation_strain(time_s: np.ndarray, bulk: np.ndarray, centre: np.ndarray
 
 
 def run(layers: int, groove: float, strain_max: float = 0.6, aspect: float = 1.0,
-        inertia: float = 1.0, threads: int | None = None) -> dict:
-    problem, ends, hx = strip(layers, groove, aspect, inertia)
+        inertia: float = 1.0, path_ratio: float = 0.0, runaway: float = 0.3,
+        threads: int | None = None) -> dict:
+    """One strip (``strip``) stretched until its bulk strain reaches ``strain_max`` or its
+    centre's exceeds the bulk's by ``runaway``; the history and the localisation strain."""
+    problem, ends, hx = strip(layers, groove, aspect, inertia, path_ratio)
     x0 = problem.material_points.x[:, 0].copy()
     centre = np.abs(x0 - 0.5 * LENGTH_M) < max(LENGTH_M / 40, hx)
     bulk = np.minimum(x0, LENGTH_M - x0) < LENGTH_M / 10
@@ -102,7 +112,7 @@ def run(layers: int, groove: float, strain_max: float = 0.6, aspect: float = 1.0
         log_fxx = np.log(sim.material_points.F[:, 0, 0])
         e_bulk, e_centre = log_fxx[bulk].mean(), log_fxx[centre].mean()
         history.append((sim.time, e_bulk, e_centre))
-        if e_bulk >= strain_max or e_centre - e_bulk >= 0.3:
+        if e_bulk >= strain_max or e_centre - e_bulk >= runaway:
             break
     history = np.array(history)
     limit = localisation_strain(history[:, 0], history[:, 1], history[:, 2])
@@ -124,18 +134,24 @@ def main() -> None:
                              "for all (the cap: 2 / 1.5 / 1.25)")
     parser.add_argument("--inertia", type=float, default=1.0,
                         help="density scale (specific heat divided by it): 0.01 quasi-static")
+    parser.add_argument("--path-ratio", type=float, default=0.0,
+                        help="the width's stretch rate over the length's (0 plane strain, 1 "
+                             "equibiaxial)")
+    parser.add_argument("--strain-max", type=float, default=0.6)
+    parser.add_argument("--runaway", type=float, default=0.3,
+                        help="stop when the centre's strain exceeds the bulk's by this much")
     parser.add_argument("--threads", type=int)
     args = parser.parse_args()
-    mk = marciniak_kuczynski(Steel304L(), RATE, 1.0, 1.0 - args.groove, path_ratio=0.0,
-                             steps=1000)
-    print(f"M-K, plane strain, {RATE:.0e} 1/s, f0 = {1 - args.groove}: limit strain "
-          f"{mk.limit_strain:.3f}")
+    mk = marciniak_kuczynski(Steel304L(), RATE, 1.5, 1.0 - args.groove,
+                             path_ratio=args.path_ratio, steps=1500)
+    print(f"M-K, path ratio {args.path_ratio}, {RATE:.0e} 1/s, f0 = {1 - args.groove}: "
+          f"limit strain {mk.limit_strain:.3f}")
     print(f"{'layers':>6} {'aspect':>6} {'points':>7} {'steps':>6} {'wall [s]':>8} "
           f"{'localised at':>12} {'bulk / centre at the end':>24}")
     aspects = args.aspect * len(args.layers) if len(args.aspect) == 1 else args.aspect
     for layers, aspect in zip(args.layers, aspects):
-        r = run(layers, args.groove, aspect=aspect, inertia=args.inertia,
-                threads=args.threads)
+        r = run(layers, args.groove, args.strain_max, aspect=aspect, inertia=args.inertia,
+                path_ratio=args.path_ratio, runaway=args.runaway, threads=args.threads)
         print(f"{layers:6d} {aspect:6.2f} {r['points']:7d} {r['steps']:6d} {r['wall_s']:8.1f} "
               f"{r['limit_strain']:12.3f} {r['bulk_strain_end']:11.3f} / "
               f"{r['centre_strain_end']:.3f}", flush=True)
