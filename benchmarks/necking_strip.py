@@ -120,7 +120,7 @@ def run(layers: int, groove: float, strain_max: float = 0.6, aspect: float = 1.0
             "points": len(problem.material_points), "steps": sim.step_count,
             "wall_s": time.perf_counter() - start, "limit_strain": limit,
             "bulk_strain_end": history[-1][1], "centre_strain_end": history[-1][2],
-            "history": np.array(history)}
+            "history": history}
 
 
 def main() -> None:
