@@ -31,20 +31,23 @@ subroutine ball_sums(m, nnz, p, x, mass, energy_density, failed, indptr, indices
   end do
 end subroutine ball_sums
 
-! Energy-release rate g(p), eq. (3), of every material point; g = 0 for failed points.
-subroutine energy_release_rate(m, nnz, x, mass, energy_density, failed, indptr, indices, &
-                               c_eps, eps, g)
+! Energy-release rate g(p), eq. (3), of the points listed in sel (0-based; every point, or those
+! that can reach G_c, pyotm/erosion.py Eigenerosion.update); g = 0 for failed points. The other
+! entries of g are not written.
+subroutine energy_release_rate(m, nnz, nsel, x, mass, energy_density, failed, indptr, indices, &
+                               sel, c_eps, eps, g)
   implicit none
-  integer, intent(in) :: m, nnz
+  integer, intent(in) :: m, nnz, nsel
   real(8), intent(in) :: x(3, m), mass(m), energy_density(m)
-  integer, intent(in) :: failed(m), indptr(m + 1), indices(nnz)
+  integer, intent(in) :: failed(m), indptr(m + 1), indices(nnz), sel(nsel)
   real(8), intent(in) :: c_eps, eps
   real(8), intent(inout) :: g(m)
-  integer :: p
+  integer :: i, p
   real(8) :: ball_mass, ball_energy
 
-  !$omp parallel do schedule(static) private(ball_mass, ball_energy)
-  do p = 1, m
+  !$omp parallel do schedule(static) private(p, ball_mass, ball_energy)
+  do i = 1, nsel
+    p = sel(i) + 1
     if (failed(p) /= 0) then
       g(p) = 0.0d0
       cycle

@@ -17,60 +17,84 @@
 ! lam (in: warm start, out: converged) is the physical multiplier lambda [1/m]. status(p):
 ! 0 converged, 1 no convergence in max_iter Newton iterations, 2 line search stalled,
 ! 3 J singular at the solution, 4 fewer than 4 nodes within the support radius. Rows of points
-! with active(p) = 0 are set to zero and skipped (status 0, no iterations).
+! with active(p) = 0 are set to zero and skipped (status 0, no iterations). Where use_retry /= 0,
+! a point whose Newton iteration fails from lam (status 1 or 2) starts it again from
+! lam_retry(:, p) (an extrapolated warm start that overshot; iterations then counts both tries);
+! with use_retry = 0 lam_retry is not read.
 ! Anisotropic supports: where use_metric /= 0 the distance of point p is measured through a
 ! matrix T_p, dh_a = T_p (x - x_a) / h (docs/maxent.md, "Deformed supports"): the isotropic
 ! functions of the coordinates y = T_p x / h, so grad_x N_a = T_p^T grad_y N_a / h and the
 ! consistency conditions hold in x as in y. metric(:, :, p) holds T_p transposed (a C-ordered
 ! (m, 3, 3) array of the T_p, passed as its transpose); with use_metric = 0 it is not read.
-subroutine maxent_shape_functions(m, n, nnz, mm, x, xa, h, gamma, cutoff2, indptr, indices, active, &
-                                  use_metric, metric, tol, max_iter, lam, values, gradients, &
-                                  iterations, status)
+subroutine maxent_shape_functions(m, n, nnz, mm, mr, x, xa, h, gamma, cutoff2, indptr, indices, &
+                                  active, use_metric, metric, tol, max_iter, use_retry, lam_retry, &
+                                  lam, values, gradients, iterations, status)
   implicit none
-  integer, intent(in) :: m, n, nnz, mm, max_iter, use_metric
+  integer, intent(in) :: m, n, nnz, mm, mr, max_iter, use_metric, use_retry
   real(8), intent(in) :: x(3, m), xa(3, n), h(m), gamma, cutoff2, tol, metric(3, 3, mm)
+  real(8), intent(in) :: lam_retry(3, mr)
   integer, intent(in) :: indptr(m + 1), indices(nnz), active(m)
   real(8), intent(inout) :: lam(3, m), values(nnz), gradients(3, nnz)
   integer, intent(inout) :: iterations(m), status(m)
-  integer :: p, k, kept, longest
+  integer :: p, k, kept, longest, first_try
   real(8) :: lh(3), r(3), jac(3, 3), d(3)
-  real(8), allocatable :: dh(:, :), nval(:)
+  real(8), allocatable :: dh(:, :), prior(:), nval(:)
   integer, allocatable :: slot(:)
 
   longest = 0
   do p = 1, m
     longest = max(longest, indptr(p + 1) - indptr(p))
   end do
-  !$omp parallel private(p, k, kept, lh, r, jac, d, dh, nval, slot)
-  allocate(dh(3, max(longest, 1)), nval(max(longest, 1)), slot(max(longest, 1)))
+  !$omp parallel private(p, k, kept, first_try, lh, r, jac, d, dh, prior, nval, slot)
+  allocate(dh(3, max(longest, 1)), prior(max(longest, 1)), nval(max(longest, 1)), &
+           slot(max(longest, 1)))
   !$omp do schedule(dynamic, 64)
   do p = 1, m
     kept = 0
     iterations(p) = 0
     status(p) = 0
+    if (active(p) == 0) then  ! an inactive point gets a row of zeros
+      values(indptr(p) + 1:indptr(p + 1)) = 0d0
+      gradients(:, indptr(p) + 1:indptr(p + 1)) = 0d0
+      cycle
+    end if
     do k = indptr(p) + 1, indptr(p + 1)
-      values(k) = 0d0
-      gradients(:, k) = 0d0
-      if (active(p) == 0) cycle  ! an inactive point gets a row of zeros
       d = (x(:, p) - xa(:, indices(k) + 1)) / h(p)
       if (use_metric /= 0) d = matmul(d, metric(:, :, p))
       if (dot_product(d, d) <= cutoff2) then
         kept = kept + 1
         dh(:, kept) = d
         slot(kept) = k
+      else  ! a candidate outside the support: N_a = 0, grad N_a = 0
+        values(k) = 0d0
+        gradients(:, k) = 0d0
       end if
     end do
-    if (active(p) == 0) cycle
     if (kept < 4) then
       status(p) = 4
+      do k = 1, kept
+        values(slot(k)) = 0d0
+        gradients(:, slot(k)) = 0d0
+      end do
       cycle
     end if
+    do k = 1, kept  ! the prior's exponent, the same at every Newton iterate
+      prior(k) = -gamma * dot_product(dh(:, k), dh(:, k))
+    end do
     lh = lam(:, p) * h(p)
-    call maxent_newton(kept, dh(:, 1:kept), gamma, tol, max_iter, lh, nval(1:kept), r, jac, &
-                       iterations(p), status(p))
+    call maxent_newton(kept, dh(:, 1:kept), prior(1:kept), tol, max_iter, lh, nval(1:kept), &
+                       r, jac, iterations(p), status(p))
+    if (use_retry /= 0 .and. (status(p) == 1 .or. status(p) == 2)) then  ! again, from lam_retry
+      first_try = iterations(p)
+      lh = lam_retry(:, p) * h(p)
+      call maxent_newton(kept, dh(:, 1:kept), prior(1:kept), tol, max_iter, lh, nval(1:kept), &
+                         r, jac, iterations(p), status(p))
+      iterations(p) = iterations(p) + first_try
+    end if
     lam(:, p) = lh / h(p)
+    if (status(p) == 0) call maxent_gradients(kept, r, jac, h(p), nval(1:kept), dh(:, 1:kept), &
+                                              status(p))
     if (status(p) == 0) then
-      call maxent_gradients(kept, r, jac, h(p), nval(1:kept), dh(:, 1:kept), status(p))
       do k = 1, kept
         values(slot(k)) = nval(k)
         if (use_metric /= 0) then
@@ -79,27 +103,32 @@ subroutine maxent_shape_functions(m, n, nnz, mm, x, xa, h, gamma, cutoff2, indpt
           gradients(:, slot(k)) = dh(:, k)
         end if
       end do
+    else
+      do k = 1, kept
+        values(slot(k)) = 0d0
+        gradients(:, slot(k)) = 0d0
+      end do
     end if
   end do
   !$omp end do
-  deallocate(dh, nval, slot)
+  deallocate(dh, prior, nval, slot)
   !$omp end parallel
 end subroutine maxent_shape_functions
 
 ! Newton iteration on log Z for the scaled multiplier lh (A&O section 4.2), with a backtracking
 ! line search: a step is accepted when it satisfies Armijo's condition on log Z or reduces |r|
 ! (near the solution log Z is flat to round-off and only |r| can still measure progress).
-subroutine maxent_newton(k, dh, gamma, tol, max_iter, lh, nval, r, jac, iters, status)
+subroutine maxent_newton(k, dh, prior, tol, max_iter, lh, nval, r, jac, iters, status)
   implicit none
   integer, intent(in) :: k, max_iter
-  real(8), intent(in) :: dh(3, k), gamma, tol
+  real(8), intent(in) :: dh(3, k), prior(k), tol
   real(8), intent(inout) :: lh(3)
   real(8), intent(out) :: nval(k), r(3), jac(3, 3)
   integer, intent(out) :: iters, status
   real(8), parameter :: armijo = 1.0d-4, alpha_min = 1.0d-12
   real(8) :: logz, step(3), slope, alpha, lt(3), logzt, rt(3), jact(3, 3)
 
-  call maxent_moments(k, dh, gamma, lh, nval, logz, r, jac)
+  call maxent_moments(k, dh, prior, lh, nval, logz, r, jac)
   iters = 0
   status = 0
   do while (norm2(r) > tol)
@@ -113,7 +142,7 @@ subroutine maxent_newton(k, dh, gamma, tol, max_iter, lh, nval, r, jac, iters, s
     alpha = 1.0d0
     do
       lt = lh + alpha * step
-      call maxent_moments(k, dh, gamma, lt, nval, logzt, rt, jact)
+      call maxent_moments(k, dh, prior, lt, nval, logzt, rt, jact)
       if (logzt <= logz + armijo * alpha * slope .or. norm2(rt) < norm2(r)) exit
       alpha = 0.5d0 * alpha
       if (alpha < alpha_min) then
@@ -128,38 +157,50 @@ subroutine maxent_newton(k, dh, gamma, tol, max_iter, lh, nval, r, jac, iters, s
   end do
 end subroutine maxent_newton
 
-! N_a, log Z, r and J at the scaled multiplier lh (see the header). The exponents are shifted by
-! their maximum so that exp neither overflows nor underflows for every node at once.
-subroutine maxent_moments(k, dh, gamma, lh, nval, logz, r, jac)
+! N_a, log Z, r and J at the scaled multiplier lh (see the header); prior(a) = -gamma |dh_a|^2.
+! The exponents are shifted by their maximum so that exp neither overflows nor underflows for
+! every node at once. Only the lower triangle of J is formed (J is symmetric; the Cholesky
+! solves read no other entry).
+subroutine maxent_moments(k, dh, prior, lh, nval, logz, r, jac)
   implicit none
   integer, intent(in) :: k
-  real(8), intent(in) :: dh(3, k), gamma, lh(3)
+  real(8), intent(in) :: dh(3, k), prior(k), lh(3)
   real(8), intent(out) :: nval(k), logz, r(3), jac(3, 3)
-  integer :: a, i
-  real(8) :: fmax, z
+  integer :: a
+  real(8) :: fmax, z, na
 
+  fmax = -huge(1d0)
   do a = 1, k
-    nval(a) = -gamma * dot_product(dh(:, a), dh(:, a)) + dot_product(lh, dh(:, a))
+    nval(a) = prior(a) + (lh(1) * dh(1, a) + lh(2) * dh(2, a) + lh(3) * dh(3, a))
+    fmax = max(fmax, nval(a))
   end do
-  fmax = maxval(nval)
   z = 0.0d0
   do a = 1, k
     nval(a) = exp(nval(a) - fmax)
     z = z + nval(a)
   end do
   logz = fmax + log(z)
-  nval = nval / z
   r = 0.0d0
   jac = 0.0d0
   do a = 1, k
-    r = r + nval(a) * dh(:, a)
-    do i = 1, 3
-      jac(:, i) = jac(:, i) + (nval(a) * dh(i, a)) * dh(:, a)
-    end do
+    na = nval(a) / z
+    nval(a) = na
+    r(1) = r(1) + na * dh(1, a)
+    r(2) = r(2) + na * dh(2, a)
+    r(3) = r(3) + na * dh(3, a)
+    jac(1, 1) = jac(1, 1) + (na * dh(1, a)) * dh(1, a)
+    jac(2, 1) = jac(2, 1) + (na * dh(1, a)) * dh(2, a)
+    jac(3, 1) = jac(3, 1) + (na * dh(1, a)) * dh(3, a)
+    jac(2, 2) = jac(2, 2) + (na * dh(2, a)) * dh(2, a)
+    jac(3, 2) = jac(3, 2) + (na * dh(2, a)) * dh(3, a)
+    jac(3, 3) = jac(3, 3) + (na * dh(3, a)) * dh(3, a)
   end do
-  do i = 1, 3
-    jac(:, i) = jac(:, i) - r(i) * r
-  end do
+  jac(1, 1) = jac(1, 1) - r(1) * r(1)
+  jac(2, 1) = jac(2, 1) - r(1) * r(2)
+  jac(3, 1) = jac(3, 1) - r(1) * r(3)
+  jac(2, 2) = jac(2, 2) - r(2) * r(2)
+  jac(3, 2) = jac(3, 2) - r(2) * r(3)
+  jac(3, 3) = jac(3, 3) - r(3) * r(3)
 end subroutine maxent_moments
 
 ! Newton step: J step = -r. Where J is numerically singular (a Cholesky pivot below 1e-14 of its

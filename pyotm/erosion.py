@@ -222,18 +222,54 @@ def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: flo
     return _rates(x, mass, energy_density, failed, indptr, indices, C, epsilon, threads)
 
 
-def _rates(x, mass, energy_density, failed, indptr, indices, C, epsilon, threads) -> np.ndarray:
-    """The kernel of :func:`energy_release_rate` on arguments already checked."""
+def _rates(x, mass, energy_density, failed, indptr, indices, C, epsilon, threads,
+           points=None) -> np.ndarray:
+    """The kernel of :func:`energy_release_rate` on arguments already checked, at ``points``
+    (np.intc indices; default all), zero elsewhere."""
     m = len(x)
     g = np.zeros(m)
     if m == 0:
+        return g
+    if points is None:
+        points = np.arange(m, dtype=np.intc)
+    if len(points) == 0:
         return g
     if len(indices) == 0:
         indices = np.zeros(1, dtype=np.intc)  # f2py needs an allocated array; indptr spans none
     with using_threads(threads):
         _kernels.energy_release_rate(x.T, mass, energy_density, failed.astype(np.intc), indptr,
-                                     indices, C * epsilon, epsilon, g)
+                                     indices, points, C * epsilon, epsilon, g)
     return g
+
+
+def within_reach(energy_density, failed, indptr, indices, critical_energy_density) -> np.ndarray:
+    """Indices (np.intc, sorted) of the intact points whose G of eq. (3) can reach G_c: those with
+    an intact point of ``W >= critical_energy_density`` (``G_c / (C eps)``, with a relative
+    margin of ``REACH_MARGIN`` below it for the rounding of the sums) in their epsilon-ball.
+
+    G_p is C eps times a mass-weighted mean of the intact W in the ball of p, so it is below
+    C eps max W there; a point with no such W in its ball cannot fail on this state. The ball of
+    p holds q exactly when the ball of q holds p, so the points within reach are the hot points
+    and their rows of the epsilon-list (``indptr``, ``indices``: every intact point within
+    epsilon of each, and more).
+    """
+    hot = np.flatnonzero(~failed & (energy_density >= critical_energy_density
+                                    * (1.0 - REACH_MARGIN))).astype(np.intc)
+    if not len(hot):
+        return hot
+    start, stop = indptr[hot], indptr[hot + 1]
+    length = stop - start
+    offsets = np.repeat(start - np.cumsum(length) + length, length) + np.arange(length.sum())
+    near = np.zeros(len(failed), dtype=bool)
+    near[hot] = True
+    near[indices[offsets]] = True
+    near &= ~failed
+    return np.flatnonzero(near).astype(np.intc)
+
+
+#: relative margin of ``within_reach``: the rounding of a ball's sums (tens of terms, 1e-16
+#: each) is far below it, so no point that the full evaluation fails is left out
+REACH_MARGIN = 1e-12
 
 
 class Eigenerosion:
@@ -253,6 +289,7 @@ class Eigenerosion:
         self.neighbours = EpsilonNeighbours(self.epsilon,
                                             0.3 * self.epsilon if skin is None else skin)
         self.last_energy_release_rate: np.ndarray | None = None
+        self.last_evaluated: np.ndarray | None = None
 
     @classmethod
     def from_spacing(cls, critical_energy_release_rate: float, spacing: float,
@@ -264,23 +301,37 @@ class Eigenerosion:
                    epsilon=ratio * _positive("spacing", spacing), skin=skin)
 
     def energy_release_rate(self, x, mass, energy_density, failed,
-                            threads: int | None = None) -> np.ndarray:
-        """G (M,) [J/m^2] of eq. (3) at positions ``x``, via the reusable neighbour list."""
+                            threads: int | None = None, only_within_reach: bool = False
+                            ) -> np.ndarray:
+        """G (M,) [J/m^2] of eq. (3) at positions ``x``, via the reusable neighbour list; with
+        ``only_within_reach``, at the points that can reach G_c (:func:`within_reach`) only,
+        and zero at the others (whose G is below G_c); ``last_evaluated`` holds which."""
         failed = _per_point("failed", failed, len(mass), np.bool_)
         indptr, indices = self.neighbours.update(x, ~failed)
         if self.neighbours.checked_list is not indices:  # a new list: check it once
             energy_release_rate(x, mass, energy_density, failed, indptr, indices, self.C,
                                 self.epsilon, threads)
             self.neighbours.checked_list = indices
+        points = None
+        if only_within_reach:
+            points = within_reach(energy_density, failed, indptr, indices,
+                                  self.critical_energy_release_rate / (self.C * self.epsilon))
+        self.last_evaluated = np.ones(len(mass), dtype=bool)
+        if points is not None:
+            self.last_evaluated[...] = False
+            self.last_evaluated[points] = True
         return _rates(x, mass, energy_density, failed, indptr, indices, self.C, self.epsilon,
-                      threads)
+                      threads, points)
 
     def update(self, material_points, threads: int | None = None) -> np.ndarray:
         """Indices (sorted) of the intact points with G >= G_c (eq. 5), all evaluated on the
-        same state; the caller fails them (``Simulation.fail``). The rates are kept in
-        ``last_energy_release_rate``."""
+        same state; the caller fails them (``Simulation.fail``). G is evaluated only where it
+        can reach G_c (:func:`within_reach`: the same failures as everywhere, at the cost of
+        the points near the hot ones); ``last_energy_release_rate`` keeps it, zero at the
+        points not evaluated (``last_evaluated`` false)."""
         mp = material_points
-        g = self.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed, threads)
+        g = self.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed, threads,
+                                     only_within_reach=True)
         self.last_energy_release_rate = g
         return np.flatnonzero(~mp.failed & (g >= self.critical_energy_release_rate))
 

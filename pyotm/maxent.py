@@ -68,7 +68,8 @@ def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius) -> tuple[np.n
 
 
 def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=None, lam0=None,
-                    threads=None, strict=True, skip=None, out=None, metric=None) -> ShapeFunctions:
+                    lam_retry=None, threads=None, strict=True, skip=None, out=None,
+                    metric=None) -> ShapeFunctions:
     """Local max-ent shape functions N_a and gradients grad N_a at ``points``.
 
     N_a(x) = exp(-beta |x - x_a|^2 + lam . (x - x_a)) / Z(x, lam), beta = gamma / h^2, with lam
@@ -89,6 +90,10 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         of the exact support, whatever the skin of the list.
     lam0 : optional (M, 3) warm start for the multipliers [1/m] (``ShapeFunctions.lam`` of a
         previous call); default zero.
+    lam_retry : optional (M, 3) second start [1/m]: where Newton fails from ``lam0`` (no
+        convergence, or a stalled line search), it starts again from ``lam_retry`` (the solver
+        passes the last multipliers when ``lam0`` is extrapolated from them; ``iterations`` then
+        counts both tries).
     threads : optional number of OpenMP threads for this call (and of the neighbour search); default
         the current OpenMP setting.
     skip : optional (M,) bool, points not to compute (their rows are zeros, status 0), e.g.
@@ -124,6 +129,7 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         raise ValueError(f"tol0 must lie in (0, 1), got {tol0!r}")
     h = _spacing(spacing, m)
     lam = np.zeros((m, 3)) if lam0 is None else _lam0(lam0, m)
+    retry = _NO_RETRY if lam_retry is None else _multipliers(lam_retry, m, "lam_retry")
     with using_threads(threads):
         if neighbours is None:
             indptr, indices = ball_neighbours(nodes, points, support_radius(h, gamma, tol0))
@@ -139,9 +145,9 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         transform = _NO_METRIC if metric is None else _metric(metric, m)
         _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, -np.log(tol0) / gamma,
                                         indptr, indices, active, int(metric is not None),
-                                        transform.T, RESIDUAL_TOL,
-                                        MAX_ITERATIONS, lam.T, values, gradients.T, iterations,
-                                        status)
+                                        transform.T, RESIDUAL_TOL, MAX_ITERATIONS,
+                                        int(lam_retry is not None), retry.T, lam.T, values,
+                                        gradients.T, iterations, status)
     failed = np.flatnonzero(status)
     if failed.size and strict:
         p = int(failed[0])
@@ -151,8 +157,9 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
     return ShapeFunctions(indptr, indices, values, gradients, lam, iterations, status)
 
 
-#: the kernel's metric argument where there is none (it is not read)
+#: the kernel's metric and retry arguments where there are none (they are not read)
 _NO_METRIC = np.zeros((1, 3, 3))
+_NO_RETRY = np.zeros((1, 3))
 
 
 def _metric(metric, m):
@@ -242,9 +249,14 @@ def _csr(neighbours, m, n):
 
 
 def _lam0(lam0, m):
-    lam = np.array(lam0, dtype=np.float64, order="C", copy=True)
+    """A copy of ``lam0`` (the kernel overwrites it with the converged multipliers)."""
+    return np.array(_multipliers(lam0, m, "lam0"), order="C", copy=True)
+
+
+def _multipliers(lam, m, name):
+    lam = np.ascontiguousarray(lam, dtype=np.float64)
     if lam.shape != (m, 3):
-        raise ValueError(f"lam0 must have shape ({m}, 3) like points, got {lam.shape}")
+        raise ValueError(f"{name} must have shape ({m}, 3) like points, got {lam.shape}")
     if not np.isfinite(lam).all():
-        raise ValueError("lam0 must be finite")
+        raise ValueError(f"{name} must be finite")
     return lam

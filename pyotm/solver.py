@@ -33,6 +33,15 @@ SUPPORTS = ("isotropic", "deformed")
 #: where the volumetric stress comes from (:class:`Problem` ``pressure``)
 PRESSURES = ("local", "nodal")
 
+#: Newton on log Z (max-ent) starts at each point from the polynomial of this degree in the step
+#: number through its last multipliers (0: the last multipliers themselves; the coefficients
+#: are those of ``WARM_START``): a smooth motion moves lambda smoothly, and on the fine cap at
+#: 20 us degree 3 takes 1.16 Newton iterations per point where the last multipliers take 2.13,
+#: to the same |r|/h <= 1e-13 (docs/maxent.md, "Warm start")
+WARM_START_DEGREE = 3
+#: extrapolation weights of lambda_k, lambda_k-1, ... to lambda_k+1, by degree
+WARM_START = {0: (1.0,), 1: (2.0, -1.0), 2: (3.0, -3.0, 1.0), 3: (4.0, -6.0, 4.0, -1.0)}
+
 
 @dataclass
 class Problem:
@@ -116,7 +125,6 @@ class Simulation:
         self.energies: dict[str, float] = {}
         self.timings: dict[str, float] = defaultdict(float)
         self.light_loads_spread = 0  # loads moved off nodes too light to carry them
-        self._lam = mp.lam0.copy()  # warm start of the next max-ent update (then: shape.lam)
         self._F_old = np.empty_like(mp.F)
         self._jacobian = np.empty(len(mp))
         self._stress_old = np.empty_like(mp.stress)
@@ -127,7 +135,7 @@ class Simulation:
         self._force_external_previous = np.zeros_like(self.nodes.x)
         self._assembly_work = assembly.assembly_work(len(self.nodes.x))
         self.update_neighbourhoods()
-        self.update_shape_functions()
+        self.update_shape_functions(recompute=True)
         with using_threads(threads):
             self.material.update(mp.F, mp.F, 0.0, mp.internal, mp.stress, mp.energy_density,
                                  skip=mp.failed)
@@ -412,24 +420,28 @@ class Simulation:
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius(),
                                        skip=self.discarded)
 
-    def update_shape_functions(self) -> None:
+    def update_shape_functions(self, recompute: bool = False) -> None:
         """Lines 10-11: max-ent shape functions and gradients at the new positions.
 
+        Newton starts at each point from the extrapolation of its last multipliers
+        (:meth:`_warm_start`), and where it fails from there, from the last multipliers
+        themselves. ``recompute``: the current shape functions again, from the stored warm start
+        ``MaterialPoints.lam0`` (construction and :meth:`restore`), bitwise those of the run.
         A failed point whose nodes have scattered so that it lies outside their hull (no max-ent
         approximation exists there) is discarded: it leaves the nodal mass and keeps its last
         state. The same at an intact point stops the run.
         """
         with self._timed("shape functions"):
             nb, mp, pb = self.neighbourhoods, self.material_points, self.problem
-            warm_start = self._lam
             previous_shape = getattr(self, "shape", None)
+            retry = None if recompute else self._warm_start()
             try:
                 shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
-                                                    tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
-                                                    lam0=warm_start, strict=False,
-                                                    skip=self.discarded,
-                                                    out=self._shape_buffers(len(nb.indices)),
-                                                    metric=self._support_metric())
+                                               tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
+                                               lam0=mp.lam0, lam_retry=retry, strict=False,
+                                               skip=self.discarded,
+                                               out=self._shape_buffers(len(nb.indices)),
+                                               metric=self._support_metric())
             except ValueError as error:
                 raise SimulationError(f"max-ent shape functions failed: {error}",
                                       step=self.step_count, time=self.time) from error
@@ -444,8 +456,27 @@ class Simulation:
             if np.any(lost & ~self.discarded):
                 self._discard(self.discarded | lost, previous_shape)
             self.shape = shape
-            mp.lam0[...] = warm_start
-            self._lam = shape.lam
+
+    def _warm_start(self) -> np.ndarray | None:
+        """Set ``MaterialPoints.lam0`` to the warm start of the next max-ent update and push the
+        current multipliers onto ``lam_past``; returns the current multipliers (Newton's second
+        start) where the warm start is an extrapolation, else None.
+
+        The warm start is the polynomial of degree ``min(WARM_START_DEGREE, lam_past_count)``
+        in the step number through ``lambda_k`` and ``lam_past`` (equal steps assumed: it only
+        starts Newton, which converges to the same tolerance from any start); the discarded
+        points, which the update skips, keep their last multipliers."""
+        mp, state = self.material_points, self.state
+        last = self.shape.lam
+        weights = WARM_START[min(WARM_START_DEGREE, state.lam_past_count)]
+        np.multiply(last, weights[0], out=mp.lam0)
+        for weight, past in zip(weights[1:], np.moveaxis(mp.lam_past, 1, 0)):
+            mp.lam0 += weight * past
+        np.copyto(mp.lam0, last, where=self.discarded[:, None])  # skipped: their lambda stays
+        mp.lam_past[:, 1:] = mp.lam_past[:, :-1]
+        mp.lam_past[:, 0] = last
+        state.lam_past_count = min(state.lam_past_count + 1, mp.lam_past.shape[1])
+        return last if len(weights) > 1 else None
 
     def _support_metric(self) -> np.ndarray | None:
         """``T_p = lambda_max F_p^-1`` of the intact points (identity at failed ones) where the
@@ -568,9 +599,8 @@ class Simulation:
             f.name: type(f.default)(state.get(f.name, f.default))
             for f in dataclasses.fields(SolverState)
             if f.name not in ("time", "step")})
-        self._lam = material_points.lam0.copy()
         self.update_neighbourhoods()
-        self.update_shape_functions()
+        self.update_shape_functions(recompute=True)
 
     @contextmanager
     def _timed(self, phase: str):

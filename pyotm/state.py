@@ -64,7 +64,11 @@ class MaterialPoints:
     nodes (false);  stretch_min, stretch_max : (M,) smallest and largest principal stretch of
     F (from F);  spacing0 : (M,) reference nodal spacing, which the spacing follows as
     ``spacing0 * stretch_max`` (``spacing``);  lam0 : (M, 3) max-ent multipliers [1/m] from
-    which the current shape functions were computed, their Newton warm start (zero).
+    which the current shape functions were computed, their Newton warm start (zero);
+    lam_past : (M, 3, 3) the converged multipliers [1/m] of the last three shape-function
+    updates before the current one, newest first, ``lam_past[:, i]`` (zero; how many of them
+    are set is ``SolverState.lam_past_count``), from which the solver extrapolates the next
+    warm start.
     """
 
     x: np.ndarray
@@ -83,6 +87,7 @@ class MaterialPoints:
     stretch_max: np.ndarray | None = None
     spacing0: np.ndarray | None = None
     lam0: np.ndarray | None = None
+    lam_past: np.ndarray | None = None
 
     def __post_init__(self):
         m = len(self.x)
@@ -96,6 +101,8 @@ class MaterialPoints:
             self.spacing0 = np.array(self.spacing, dtype=np.float64)
         if self.lam0 is None:
             self.lam0 = np.zeros((m, 3))
+        if self.lam_past is None:
+            self.lam_past = np.zeros((m, 3, 3))
 
     @classmethod
     def undeformed(cls, x, volume, density, spacing, length0=None) -> "MaterialPoints":
@@ -130,7 +137,8 @@ class SolverState:
     update uses it); external_work [J], the work of the tractions up to the start of the last
     step; internal_work [J], the work done on all material points, sum V0 int P : dF;
     eroded_energy [J], sum of V0 W of the points when they failed; discarded_kinetic_energy
-    [J], the nodal kinetic energy the discarded points took off the nodes.
+    [J], the nodal kinetic energy the discarded points took off the nodes; lam_past_count,
+    how many of the past max-ent multipliers ``MaterialPoints.lam_past`` are set (0 to 3).
     """
 
     time: float = 0.0
@@ -140,3 +148,4 @@ class SolverState:
     internal_work: float = 0.0
     eroded_energy: float = 0.0
     discarded_kinetic_energy: float = 0.0
+    lam_past_count: int = 0

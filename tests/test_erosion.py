@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from scipy.spatial import cKDTree
 
 import reference_erosion as ref
@@ -111,7 +112,9 @@ def test_uniform_bar_fails_at_griffith_stress_of_eq3():
     sigma_c = math.sqrt(2 * E * G_C / (crit.C * crit.epsilon))
     below = uniaxial_bar(0.99 * sigma_c, h)
     assert len(crit.update(below)) == 0 and not below.failed.any()
-    g = crit.last_energy_release_rate
+    # W < G_c / (C eps) everywhere: no point can reach G_c, and none is evaluated
+    assert not crit.last_evaluated.any() and not crit.last_energy_release_rate.any()
+    g = crit.energy_release_rate(below.x, below.mass, below.energy_density, below.failed)
     # Interior and truncated (boundary) balls alike: the mass-weighted mean of a uniform W is W.
     np.testing.assert_allclose(g, crit.C * crit.epsilon * below.energy_density, rtol=1e-14)
     above = uniaxial_bar(1.01 * sigma_c, h)
@@ -363,3 +366,40 @@ def test_tip_ball_average_matches_lefm_only_with_the_continuum_constant():
     g_griffith = K**2 * (1 - nu**2) / E_
     assert abs(g / g_griffith - 1) < 0.05
     assert g * (4.0 / 3.0) / c_lefm < 0.3 * g_griffith   # the geometric constant 4/3
+
+
+# --- evaluation only where G can reach G_c --------------------------------------------------
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), hot_radius=st.floats(0.0, 5e-3),
+       failed_fraction=st.floats(0.0, 0.5))
+def test_the_points_within_reach_fail_exactly_as_the_full_evaluation(seed, hot_radius,
+                                                                     failed_fraction):
+    """Eigenerosion.update evaluates G only within epsilon of a point with W >= G_c / (C eps)
+    (``within_reach``); on random clouds whose W lie around that level (above it in a ball of
+    ``hot_radius``, where balls reach G_c, below it around; some exactly at it, some one ulp
+    below) it fails exactly the points that the evaluation of every point fails, with bitwise
+    the same G where it evaluates, and G_c out of reach everywhere else."""
+    rng = np.random.default_rng(seed)
+    m = 400
+    x = np.ascontiguousarray(rng.uniform(0.0, 1e-2, (m, 3)))
+    mass = rng.uniform(0.5, 1.5, m) * 1e-5
+    crit = Eigenerosion(G_C, epsilon=1.5e-3)
+    w_star = G_C / (crit.C * crit.epsilon)
+    w = w_star * rng.uniform(0.5, 0.999, m)
+    hot = np.linalg.norm(x - 5e-3, axis=1) < hot_radius
+    w[hot] = w_star * rng.uniform(0.9, 1.5, hot.sum())
+    w[rng.random(m) < 0.05] = w_star
+    w[rng.random(m) < 0.05] = np.nextafter(w_star, 0.0)
+    failed = rng.random(m) < failed_fraction
+    mp = MaterialPoints.undeformed(x, mass / RHO, RHO, 1e-3)
+    mp.mass[:] = mass  # exact masses, not density x volume
+    mp.energy_density[:] = np.where(failed, 0.0, w)
+    mp.failed[:] = failed
+    newly = crit.update(mp)
+    g_near, evaluated = crit.last_energy_release_rate, crit.last_evaluated
+    g_all = crit.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed)
+    assert np.array_equal(newly, np.flatnonzero(~failed & (g_all >= G_C)))
+    assert np.array_equal(g_near[evaluated], g_all[evaluated])
+    assert np.all(g_all[~evaluated & ~failed] < G_C) and not g_near[~evaluated].any()
+    assert not evaluated[failed].any()

@@ -207,6 +207,28 @@ def test_warm_start_saves_newton_iterations(jittered):
     np.testing.assert_allclose(warm.gradients, cold.gradients, rtol=0, atol=1e-10 / H)
 
 
+def test_a_start_that_fails_is_retried_from_lam_retry(jittered):
+    """A warm start far off (lambda h = 1e4: Newton's capped steps cannot come back in
+    MAX_ITERATIONS) fails at every point; with ``lam_retry`` Newton starts again from there and
+    converges to the same functions, and ``iterations`` counts both tries."""
+    nodes, points, spacing, sf = jittered
+    neighbours = (sf.indptr, sf.indices)
+    far = np.tile([1e4 / H, -1e4 / H, 1e4 / H], (len(points), 1))
+    lost = maxent.shape_functions(nodes, points, spacing, neighbours=neighbours, lam0=far,
+                                  strict=False)
+    assert np.isin(lost.status, (1, 2)).all()
+    retried = maxent.shape_functions(nodes, points, spacing, neighbours=neighbours, lam0=far,
+                                     lam_retry=np.zeros_like(far))
+    assert (retried.status == 0).all()
+    assert (retried.iterations > sf.iterations).all()
+    np.testing.assert_allclose(retried.values, sf.values, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(retried.gradients, sf.gradients, rtol=0, atol=1e-10 / H)
+    with pytest.raises(ValueError, match="lam_retry must have shape"):
+        maxent.shape_functions(nodes, points, spacing, lam_retry=far[:-1])
+    with pytest.raises(ValueError, match="lam_retry must be finite"):
+        maxent.shape_functions(nodes, points, spacing, lam_retry=np.full_like(far, np.nan))
+
+
 def test_threads_give_identical_results(jittered):
     nodes, points, spacing, _ = jittered
     one = maxent.shape_functions(nodes, points, spacing, threads=1)

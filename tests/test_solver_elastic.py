@@ -38,12 +38,25 @@ def test_patch_test_homogeneous_deformation_is_reproduced_to_round_off(support):
     np.testing.assert_allclose(nodes.x, X0 @ A.T, rtol=0, atol=1e-14)
     np.testing.assert_allclose(mp.F, np.broadcast_to(A, mp.F.shape), rtol=0, atol=1e-13)
     np.testing.assert_allclose(mp.volume, mp.volume0 * np.linalg.det(A), rtol=1e-13)
-    J = np.linalg.det(A)
-    B = A @ A.T
     mu, lam = STEEL.shear_modulus, STEEL.lame_lambda
-    sigma = (mu * (B - np.eye(3)) + lam * np.log(J) * np.eye(3)) / J
+
+    def neo_hookean(F):
+        J = np.linalg.det(F)[..., None, None]
+        B = F @ np.swapaxes(F, -1, -2)
+        return (mu * (B - np.eye(3)) + lam * np.log(J) * np.eye(3)) / J
+
+    # lambda moves smoothly under a steady affine motion: the extrapolated warm start
+    # (solver.WARM_START_DEGREE) needs fewer Newton iterations than the last multipliers
+    # (measured: 1.33 / 0.64 per point with isotropic / deformed supports, against 2.17 / 2.00)
+    assert sim.state.lam_past_count == 3
+    assert sim.shape.iterations.mean() < 1.5
+    sigma = neo_hookean(A)
+    # the stress of each point's own F to round-off, and that of A within what F's 1e-13 allows:
+    # |d sigma / dF| <= 2 mu + 3 lambda at this small strain
+    np.testing.assert_allclose(mp.stress, neo_hookean(mp.F), rtol=0,
+                               atol=1e-14 * np.abs(sigma).max())
     np.testing.assert_allclose(mp.stress, np.broadcast_to(sigma, mp.stress.shape),
-                               rtol=0, atol=1e-12 * np.abs(sigma).max())
+                               rtol=0, atol=1e-13 * (2 * mu + 3 * lam))
 
 
 def stretched_supports(support):

@@ -106,3 +106,37 @@ def test_a_version_1_checkpoint_is_read_into_the_dataclasses(tmp_path, monkeypat
     restored.restore(nodes2, mp2, t, step, state)
     np.testing.assert_array_equal(restored.material_points.spacing0, mp.spacing0)
     continue_both(original, restored)
+
+
+def test_the_extrapolated_warm_start_saves_newton_iterations_and_changes_nothing(monkeypatch):
+    """Newton starts from the cubic through the last four multipliers (``WARM_START_DEGREE``):
+    over the tiny cap's steps 60-120 (after the first 60, while the drive sets the shell in
+    motion) it needs fewer iterations than from the last multipliers (measured: 1.97 against
+    2.5 per point), the state agrees with that run to round-off, and ``lam_past`` holds the
+    multipliers of the updates before."""
+    from pyotm import solver
+
+    runs = {}
+    for degree in (0, solver.WARM_START_DEGREE):
+        monkeypatch.setattr(solver, "WARM_START_DEGREE", degree)
+        sim = tiny_cap()
+        iterations = 0
+        for step in range(120):
+            previous = sim.shape.lam.copy()
+            sim.step()
+            if step >= 60:
+                iterations += int(sim.shape.iterations.sum())
+        np.testing.assert_array_equal(sim.material_points.lam_past[:, 0], previous)
+        assert sim.state.lam_past_count == 3
+        runs[degree] = sim, iterations
+    (plain, plain_iterations), (cubic, cubic_iterations) = runs[0], runs[3]
+    assert cubic_iterations < 0.85 * plain_iterations
+    (x, v, xp, F, stress, failed, discarded), mine = digest(plain), digest(cubic)
+    for a, b in zip((x, v, xp, F), mine):
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-12 * np.abs(a).max())
+    # the stress of an F within that 1e-12 (|d sigma / dF| is of the order of E; measured
+    # after 120 steps: |dF| 6e-13, |d sigma| 0.04 Pa of 4.5 GPa)
+    np.testing.assert_allclose(mine[4], stress, rtol=0,
+                               atol=plain.material.E * 1e-12 * np.abs(F).max())
+    np.testing.assert_array_equal(mine[5], failed)
+    np.testing.assert_array_equal(mine[6], discarded)
