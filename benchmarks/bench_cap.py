@@ -2,8 +2,9 @@
 
 ``make`` runs the cap (``pyotm.cases.cap.problem``) from t = 0 to ``--t-us`` (default 20 us, when
 fragments fly apart and points fail at every step) and leaves its checkpoint in ``--dir``.
-``time`` restores that checkpoint ``--repeat`` times in fresh simulations, does one warm-up step
-(the first build of the epsilon-lists) and times ``--steps`` steps; it prints material-point
+``time`` restores that checkpoint ``--repeat`` times in fresh simulations, does ``--warm-up``
+steps (default 4: the first build of the epsilon-lists after the restore, and the three past
+max-ent multipliers that the warm start extrapolates from) and times ``--steps`` steps; it prints material-point
 steps per second (material points x steps / wall time) for each repeat, the phase split, the
 peak resident memory of the process, a digest of the state after the timed steps (so that two
 versions of the code can be checked to produce the same steps) and the memory a step allocates
@@ -84,7 +85,8 @@ def time_steps(args) -> list[dict]:
         case = cap_problem.build(config)
         sim = Simulation(case.problem, threads=args.threads)
         sim.restore(*load_checkpoint(out / "checkpoint.npz"))
-        sim.step()  # warm-up: the first build of the epsilon-lists after a restore
+        for _ in range(args.warm_up):  # the epsilon-lists, the history of the multipliers
+            sim.step()
         sim.timings.clear()
         nb, eps = sim.neighbourhoods, getattr(case.problem.erosion, "neighbours", None)
         counts0 = (nb.builds, nb.checks, getattr(eps, "builds", 0), getattr(eps, "checks", 0))
@@ -132,7 +134,8 @@ def compare(args) -> None:
     for _ in range(args.repeat):
         for py in args.python:  # interleaved: each interpreter sees the same load on average
             command = [py, __file__, "time", "--dir", args.dir, "--steps", str(args.steps),
-                       "--repeat", "1", "--trace-steps", str(args.trace_steps)] + ([] if args.threads is None else ["--threads", str(args.threads)])
+                       "--repeat", "1", "--trace-steps", str(args.trace_steps),
+                       "--warm-up", str(args.warm_up)] + ([] if args.threads is None else ["--threads", str(args.threads)])
             lines = subprocess.run(command, check=True, capture_output=True, text=True,
                                    env={**os.environ, "PYTHONWARNINGS": "ignore"}).stdout
             runs[py].append(json.loads([ln for ln in lines.splitlines() if ln.startswith("{")][-1]))
@@ -152,6 +155,7 @@ def main():
         q.add_argument("--repeat", type=int, default=3)
         q.add_argument("--trace-steps", type=int, default=2,
                        help="steps traced by tracemalloc after the timed ones (0: none)")
+        q.add_argument("--warm-up", type=int, default=4, help="untimed steps after the restore")
         if name == "compare":
             q.add_argument("--python", action="append", required=True)
     for q in sub.choices.values():

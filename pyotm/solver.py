@@ -33,14 +33,25 @@ SUPPORTS = ("isotropic", "deformed")
 #: where the volumetric stress comes from (:class:`Problem` ``pressure``)
 PRESSURES = ("local", "nodal")
 
-#: Newton on log Z (max-ent) starts at each point from the polynomial of this degree in the step
-#: number through its last multipliers (0: the last multipliers themselves; the coefficients
-#: are those of ``WARM_START``): a smooth motion moves lambda smoothly, and on the fine cap at
-#: 20 us degree 3 takes 1.16 Newton iterations per point where the last multipliers take 2.13,
-#: to the same |r|/h <= 1e-13 (docs/maxent.md, "Warm start")
+#: Newton on log Z (max-ent) starts at each point from the polynomial of this degree in time
+#: through its last multipliers (0: the last multipliers themselves; ``extrapolation_weights``):
+#: a smooth motion moves lambda smoothly, and on the fine cap at 20 us degree 3 takes 1.16
+#: Newton iterations per point where the last multipliers take 2.13, to the same
+#: |r|/h <= 1e-13 (docs/maxent.md, "Warm start")
 WARM_START_DEGREE = 3
-#: extrapolation weights of lambda_k, lambda_k-1, ... to lambda_k+1, by degree
-WARM_START = {0: (1.0,), 1: (2.0, -1.0), 2: (3.0, -3.0, 1.0), 3: (4.0, -6.0, 4.0, -1.0)}
+
+
+def extrapolation_weights(times, target: float) -> np.ndarray:
+    """Weights ``w_j`` of the values at ``times`` (distinct) whose sum ``sum_j w_j f(t_j)`` is
+    the polynomial through them evaluated at ``target`` (Lagrange): for equal steps,
+    (2, -1), (3, -3, 1), (4, -6, 4, -1)."""
+    times = np.asarray(times, dtype=np.float64)
+    weights = np.ones(len(times))
+    for j, tj in enumerate(times):
+        for m, tm in enumerate(times):
+            if m != j:
+                weights[j] *= (target - tm) / (tj - tm)
+    return weights
 
 
 @dataclass
@@ -174,6 +185,7 @@ class Simulation:
     def step(self, dt: float | None = None) -> float:
         """Advance one time step ``dt`` [s] (default: the stable step); returns the ``dt`` used."""
         dt = self.stable_time_step() if dt is None else float(dt)
+        self._dt = dt
         with using_threads(self.threads):
             self.compute_nodal_mass_and_forces()      # line 1
             self.update_nodes(dt)                     # lines 2-3
@@ -462,21 +474,24 @@ class Simulation:
         current multipliers onto ``lam_past``; returns the current multipliers (Newton's second
         start) where the warm start is an extrapolation, else None.
 
-        The warm start is the polynomial of degree ``min(WARM_START_DEGREE, lam_past_count)``
-        in the step number through ``lambda_k`` and ``lam_past`` (equal steps assumed: it only
-        starts Newton, which converges to the same tolerance from any start); the discarded
-        points, which the update skips, keep their last multipliers."""
+        The warm start is the polynomial of degree ``min(WARM_START_DEGREE, number known)``
+        in time through ``lambda_k`` (at ``time``) and ``lam_past`` (at
+        ``SolverState.lam_past_times``), evaluated at the end of the step (it only starts
+        Newton, which converges to the same tolerance from any start); the discarded points,
+        which the update skips, keep their last multipliers."""
         mp, state = self.material_points, self.state
         last = self.shape.lam
-        weights = WARM_START[min(WARM_START_DEGREE, state.lam_past_count)]
+        degree = min(WARM_START_DEGREE, len(state.lam_past_times))
+        times = (state.time, *state.lam_past_times[:degree])
+        weights = extrapolation_weights(times, state.time + self._dt)
         np.multiply(last, weights[0], out=mp.lam0)
-        for weight, past in zip(weights[1:], np.moveaxis(mp.lam_past, 1, 0)):
-            mp.lam0 += weight * past
+        for i, weight in enumerate(weights[1:]):
+            mp.lam0 += weight * mp.lam_past[:, i]
         np.copyto(mp.lam0, last, where=self.discarded[:, None])  # skipped: their lambda stays
         mp.lam_past[:, 1:] = mp.lam_past[:, :-1]
         mp.lam_past[:, 0] = last
-        state.lam_past_count = min(state.lam_past_count + 1, mp.lam_past.shape[1])
-        return last if len(weights) > 1 else None
+        state.lam_past_times = (state.time, *state.lam_past_times)[:mp.lam_past.shape[1]]
+        return last if degree else None
 
     def _support_metric(self) -> np.ndarray | None:
         """``T_p = lambda_max F_p^-1`` of the intact points (identity at failed ones) where the
@@ -581,7 +596,8 @@ class Simulation:
         :meth:`restore` recomputes bitwise the same shape functions), the whole state."""
         state = dataclasses.asdict(self.state)
         del state["time"], state["step"]
-        return state
+        return {name: list(value) if isinstance(value, tuple) else value  # as JSON reads back
+                for name, value in state.items()}
 
     def restore(self, nodes: Nodes, material_points: MaterialPoints, time: float, step: int,
                 state: dict) -> None:

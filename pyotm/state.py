@@ -66,9 +66,9 @@ class MaterialPoints:
     ``spacing0 * stretch_max`` (``spacing``);  lam0 : (M, 3) max-ent multipliers [1/m] from
     which the current shape functions were computed, their Newton warm start (zero);
     lam_past : (M, 3, 3) the converged multipliers [1/m] of the last three shape-function
-    updates before the current one, newest first, ``lam_past[:, i]`` (zero; how many of them
-    are set is ``SolverState.lam_past_count``), from which the solver extrapolates the next
-    warm start.
+    updates before the current one, newest first, ``lam_past[:, i]`` (zero; the times of those
+    set are ``SolverState.lam_past_times``), from which the solver extrapolates the next warm
+    start.
     """
 
     x: np.ndarray
@@ -137,8 +137,9 @@ class SolverState:
     update uses it); external_work [J], the work of the tractions up to the start of the last
     step; internal_work [J], the work done on all material points, sum V0 int P : dF;
     eroded_energy [J], sum of V0 W of the points when they failed; discarded_kinetic_energy
-    [J], the nodal kinetic energy the discarded points took off the nodes; lam_past_count,
-    how many of the past max-ent multipliers ``MaterialPoints.lam_past`` are set (0 to 3).
+    [J], the nodal kinetic energy the discarded points took off the nodes; lam_past_times [s],
+    the times of the past max-ent multipliers ``MaterialPoints.lam_past`` that are set, newest
+    first (at most 3).
     """
 
     time: float = 0.0
@@ -148,4 +149,4 @@ class SolverState:
     internal_work: float = 0.0
     eroded_energy: float = 0.0
     discarded_kinetic_energy: float = 0.0
-    lam_past_count: int = 0
+    lam_past_times: tuple = ()

@@ -48,7 +48,7 @@ def test_patch_test_homogeneous_deformation_is_reproduced_to_round_off(support):
     # lambda moves smoothly under a steady affine motion: the extrapolated warm start
     # (solver.WARM_START_DEGREE) needs fewer Newton iterations than the last multipliers
     # (measured: 1.33 / 0.64 per point with isotropic / deformed supports, against 2.17 / 2.00)
-    assert sim.state.lam_past_count == 3
+    assert len(sim.state.lam_past_times) == 3
     assert sim.shape.iterations.mean() < 1.5
     sigma = neo_hookean(A)
     # the stress of each point's own F to round-off, and that of A within what F's 1e-13 allows:

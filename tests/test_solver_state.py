@@ -109,7 +109,7 @@ def test_a_version_1_checkpoint_is_read_into_the_dataclasses(tmp_path, monkeypat
 
 
 def test_the_extrapolated_warm_start_saves_newton_iterations_and_changes_nothing(monkeypatch):
-    """Newton starts from the cubic through the last four multipliers (``WARM_START_DEGREE``):
+    """Newton starts from the cubic in time through the last four multipliers (``WARM_START_DEGREE``):
     over the tiny cap's steps 60-120 (after the first 60, while the drive sets the shell in
     motion) it needs fewer iterations than from the last multipliers (measured: 1.97 against
     2.5 per point), the state agrees with that run to round-off, and ``lam_past`` holds the
@@ -127,7 +127,7 @@ def test_the_extrapolated_warm_start_saves_newton_iterations_and_changes_nothing
             if step >= 60:
                 iterations += int(sim.shape.iterations.sum())
         np.testing.assert_array_equal(sim.material_points.lam_past[:, 0], previous)
-        assert sim.state.lam_past_count == 3
+        assert len(sim.state.lam_past_times) == 3
         runs[degree] = sim, iterations
     (plain, plain_iterations), (cubic, cubic_iterations) = runs[0], runs[3]
     assert cubic_iterations < 0.85 * plain_iterations
