@@ -33,6 +33,10 @@ SUPPORTS = ("isotropic", "deformed")
 #: where the volumetric stress comes from (:class:`Problem` ``pressure``)
 PRESSURES = ("local", "nodal")
 
+#: spare capacity of the shape-function buffers when the Verlet lists outgrow them (they grow
+#: as a body stretches; a reallocation costs a copy of the lists' size)
+BUFFER_HEADROOM = 0.1
+
 #: Newton on log Z (max-ent) starts at each point from the polynomial of this degree in time
 #: through its last multipliers (0: the last multipliers themselves; ``extrapolation_weights``):
 #: a smooth motion moves lambda smoothly, and on the fine cap at 20 us degree 3 takes 1.16
@@ -136,6 +140,7 @@ class Simulation:
         self.energies: dict[str, float] = {}
         self.timings: dict[str, float] = defaultdict(float)
         self.light_loads_spread = 0  # loads moved off nodes too light to carry them
+        self._dt = 0.0  # the step under way (none between steps)
         self._F_old = np.empty_like(mp.F)
         self._jacobian = np.empty(len(mp))
         self._stress_old = np.empty_like(mp.stress)
@@ -185,7 +190,7 @@ class Simulation:
     def step(self, dt: float | None = None) -> float:
         """Advance one time step ``dt`` [s] (default: the stable step); returns the ``dt`` used."""
         dt = self.stable_time_step() if dt is None else float(dt)
-        self._dt = dt
+        self._dt = dt  # the step that the warm start of the shape functions extrapolates over
         with using_threads(self.threads):
             self.compute_nodal_mass_and_forces()      # line 1
             self.update_nodes(dt)                     # lines 2-3
@@ -194,6 +199,7 @@ class Simulation:
             self.erode()                              # lines 7-8
             self.update_neighbourhoods()              # line 9
             self.update_shape_functions()             # lines 10-11
+        self._dt = 0.0
         self.state.time += dt
         self.state.step += 1
         self.state.dt_previous = dt
@@ -445,7 +451,11 @@ class Simulation:
         """
         with self._timed("shape functions"):
             nb, mp, pb = self.neighbourhoods, self.material_points, self.problem
-            previous_shape = getattr(self, "shape", None)
+            # the kinetic energy that each failed, connected point lumps now, with the N_a that
+            # lump its mass: what it takes off the nodes if this update loses it (its new row is
+            # zeros); taken before the update overwrites the values
+            at_risk = np.flatnonzero(mp.failed & ~self.discarded).astype(np.intc)
+            lumped = at_risk, self._lumped_speed_squared(getattr(self, "shape", None), at_risk)
             retry = None if recompute else self._warm_start()
             try:
                 shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
@@ -466,7 +476,7 @@ class Simulation:
                                       f"(x = {mp.x[p].tolist()} m): {reason}",
                                       step=self.step_count, time=self.time, point=p)
             if np.any(lost & ~self.discarded):
-                self._discard(self.discarded | lost, previous_shape)
+                self._discard(self.discarded | lost, lumped)
             self.shape = shape
 
     def _warm_start(self) -> np.ndarray | None:
@@ -478,9 +488,13 @@ class Simulation:
         in time through ``lambda_k`` (at ``time``) and ``lam_past`` (at
         ``SolverState.lam_past_times``), evaluated at the end of the step (it only starts
         Newton, which converges to the same tolerance from any start); the discarded points,
-        which the update skips, keep their last multipliers."""
+        which the update skips, keep their last multipliers. An update called between steps
+        (no time has passed) starts from the last multipliers and adds nothing to the history."""
         mp, state = self.material_points, self.state
         last = self.shape.lam
+        if not self._dt > 0.0:  # an update between steps, at the time of the last: no history
+            np.copyto(mp.lam0, last)
+            return None
         degree = min(WARM_START_DEGREE, len(state.lam_past_times))
         times = (state.time, *state.lam_past_times[:degree])
         weights = extrapolation_weights(times, state.time + self._dt)
@@ -516,38 +530,48 @@ class Simulation:
         return metric
 
     def _shape_buffers(self, nnz: int) -> tuple[np.ndarray, np.ndarray]:
-        """Arrays for the next shape functions, reused while the Verlet lists keep their size.
-
-        The values alternate between two buffers, because those of the previous step are still
-        read by :meth:`_discard` after the new ones are computed; the gradients are overwritten
-        in place (nothing reads the previous ones). So ``self.shape`` stays valid until the
-        next update, not beyond: a caller that keeps shape functions across steps copies them.
+        """Arrays ``values (nnz,)`` and ``gradients (nnz, 3)`` for the next shape functions:
+        views of one pair of buffers kept between steps and overwritten in place (nothing reads
+        the previous functions once the update starts: :meth:`update_shape_functions` takes what
+        the points it may lose lump before). When the Verlet lists outgrow them, the old pair
+        (and ``self.shape``, which views it) is released before a pair ``BUFFER_HEADROOM``
+        larger is made, so that two never coexist. So ``self.shape`` stays valid until the next
+        update, not beyond: a caller that keeps shape functions across steps copies them.
         """
         buffers = getattr(self, "_buffers", None)
-        if buffers is None or len(buffers[2]) != nnz:
-            buffers = (np.empty(nnz), np.empty(nnz), np.empty((nnz, 3)))
-        self._buffers = (buffers[1], buffers[0], buffers[2])
-        return self._buffers[0], self._buffers[2]
+        if buffers is None or len(buffers[0]) < nnz:
+            self._buffers = buffers = self.shape = None
+            capacity = int(nnz * (1 + BUFFER_HEADROOM)) + 1
+            self._buffers = buffers = (np.empty(capacity), np.empty((capacity, 3)))
+        return buffers[0][:nnz], buffers[1][:nnz]
 
     # ---------------------------------------------------------------- derived quantities
-    def _discard(self, discarded: np.ndarray, shape=None) -> None:
+    def _lumped_speed_squared(self, shape, rows: np.ndarray) -> np.ndarray:
+        """``sum_a N_a(x_p) |v_a|^2`` at the points ``rows`` (np.intc) with the functions of
+        ``shape`` (zero where there are none), ``fortran/csr.f90`` (one OpenMP loop)."""
+        lumped = np.zeros(len(rows))
+        if shape is not None and len(rows) and len(shape.indices):
+            speed2 = np.sum(self.nodes.v**2, axis=1)
+            _kernels.lumped_speed_squared(shape.indptr, shape.indices, shape.values, speed2,
+                                          rows, lumped)
+        return lumped
+
+    def _discard(self, discarded: np.ndarray, lumped=None) -> None:
         """Make ``discarded`` the discarded set; book the kinetic energy the new ones take off the
-        nodes, ``1/2 m_p sum_a N_a |v_a|^2`` with the ``N_a`` of ``shape`` (default: current)
-        that lumped their mass (``fortran/csr.f90``, one OpenMP loop over the new points)."""
+        nodes, ``1/2 m_p sum_a N_a |v_a|^2`` with the ``N_a`` that lumped their mass: the
+        current ones, or ``lumped = (rows, values)`` taken before an update (rows sorted, the
+        new points among them)."""
         newly = np.flatnonzero(discarded & ~self.discarded).astype(np.intc)
         if len(newly):
-            shape = self.shape if shape is None else shape
-            speed2 = np.sum(self.nodes.v**2, axis=1)
-            lumped = np.empty(len(newly))
-            if len(shape.indices):
-                _kernels.lumped_speed_squared(shape.indptr, shape.indices, shape.values, speed2,
-                                              newly, lumped)
+            if lumped is None:
+                speed2 = self._lumped_speed_squared(self.shape, newly)
             else:
-                lumped.fill(0.0)
+                rows, values = lumped
+                speed2 = values[np.searchsorted(rows, newly)]
             # math.fsum: correctly rounded whatever the order, unlike a BLAS dot, whose SIMD
             # summation depends on the arrays' alignment (1 ulp apart between two processes)
             self.discarded_kinetic_energy += 0.5 * math.fsum(self.material_points.mass[newly]
-                                                             * lumped)
+                                                             * speed2)
         self.discarded = discarded
 
     def support(self) -> tuple[np.ndarray, np.ndarray]:

@@ -40,8 +40,32 @@ def test_reused_buffers_give_the_results_of_fresh_arrays():
             assert np.array_equal(a, b)
         assert reused.discarded_kinetic_energy == fresh.discarded_kinetic_energy
     assert fresh.discarded_kinetic_energy > 0  # points were discarded while the nodes moved
-    # while the lists keep their size, two value buffers alternate and one gradient buffer stays
-    assert len({v for v, _ in buffers[-6:]}) == 2 and len({g for _, g in buffers[-6:]}) == 1
+    # one pair of buffers, overwritten in place (the split bar never outgrows its first)
+    assert len({v for v, _ in buffers}) == 1 and len({g for _, g in buffers}) == 1
+
+
+def test_buffers_grow_once_with_headroom_and_the_old_pair_is_released():
+    """Lists that outgrow the buffers get a pair BUFFER_HEADROOM larger; no copy of the old
+    pair is kept (``self.shape`` viewed it)."""
+    import gc
+    import weakref
+
+    from pyotm.solver import BUFFER_HEADROOM
+
+    sim = split_bar()
+    values, gradients = sim._buffers
+    nnz = len(sim.shape.values)
+    assert len(values) == int(nnz * (1 + BUFFER_HEADROOM)) + 1
+    old = weakref.ref(values)
+    del values, gradients
+    larger = len(sim._buffers[0]) + 1  # than the capacity
+    v, g = sim._shape_buffers(larger)
+    gc.collect()
+    assert old() is None and sim.shape is None
+    assert v.shape == (larger,) and g.shape == (larger, 3)
+    assert len(sim._buffers[0]) == int(larger * (1 + BUFFER_HEADROOM)) + 1
+    assert np.shares_memory(v, sim._buffers[0]) and np.shares_memory(g, sim._buffers[1])
+    assert sim._shape_buffers(nnz)[0].base is sim._buffers[0]  # smaller lists: the same pair
 
 
 def test_discarded_kinetic_energy_is_the_lumped_nodal_energy(no_array_copies):

@@ -140,3 +140,21 @@ def test_the_extrapolated_warm_start_saves_newton_iterations_and_changes_nothing
                                atol=plain.material.E * 1e-12 * np.abs(F).max())
     np.testing.assert_array_equal(mine[5], failed)
     np.testing.assert_array_equal(mine[6], discarded)
+
+
+def test_an_update_between_steps_adds_nothing_to_the_history_of_multipliers():
+    """``update_shape_functions`` called between steps (no time passes) starts Newton from the
+    last multipliers and leaves ``lam_past`` and its times as they were, so the next step
+    extrapolates through distinct times as before."""
+    sim = tiny_cap()
+    for _ in range(5):
+        sim.step()
+    times, past, last = sim.state.lam_past_times, sim.material_points.lam_past.copy(), \
+        sim.shape.lam.copy()
+    sim.update_shape_functions()
+    assert sim.state.lam_past_times == times
+    np.testing.assert_array_equal(sim.material_points.lam_past, past)
+    np.testing.assert_array_equal(sim.material_points.lam0, last)
+    assert sim.shape.iterations.max() <= 1  # the same positions: converged at the start
+    sim.step()
+    assert len(set(sim.state.lam_past_times)) == 3 and np.isfinite(sim.material_points.lam0).all()
