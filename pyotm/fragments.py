@@ -31,6 +31,10 @@ MIN_POINTS_CURVED = 10
 REPORTED_MIN_POINTS = (2, 10, 100)
 
 
+#: candidate pairs tested at once by ``_components`` (their temporaries: ~100 B a pair)
+PAIR_CHUNK = 2**20
+
+
 def radius_statistics(n_points, volume, disk_radius, min_points: int = 2) -> dict[str, float]:
     """Disk-radius statistics [m] over the fragments of at least ``min_points`` points (default
     2: every multi-point fragment): count, mean, standard deviation, and the volume-weighted mean
@@ -139,10 +143,14 @@ def _components(x: np.ndarray, vol: np.ndarray) -> tuple[int, np.ndarray]:
         return 0, np.zeros(0, dtype=np.intp)
     radius = np.cbrt(3.0 * vol / (4.0 * np.pi))
     pairs = cKDTree(x).query_pairs(2.0 * radius.max(), output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    d2 = np.einsum("ij,ij->i", x[i] - x[j], x[i] - x[j])
-    keep = d2 < (radius[i] + radius[j]) ** 2
-    graph = coo_matrix((np.ones(keep.sum(), dtype=np.int8), (i[keep], j[keep])), shape=(n, n))
+    keep = np.empty(len(pairs), dtype=bool)
+    for start in range(0, len(pairs), PAIR_CHUNK):  # bounded temporaries (paper: ~1e7 pairs)
+        i, j = pairs[start:start + PAIR_CHUNK, 0], pairs[start:start + PAIR_CHUNK, 1]
+        d = x[i] - x[j]
+        keep[start:start + PAIR_CHUNK] = np.einsum("ij,ij->i", d, d) < (radius[i] + radius[j]) ** 2
+    pairs = pairs[keep]
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])),
+                       shape=(n, n))
     n_frag, comp = connected_components(graph, directed=False)
     return n_frag, comp.astype(np.intp)
 

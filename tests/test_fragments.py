@@ -187,3 +187,15 @@ def test_all_failed_and_bad_input():
         find_fragments(np.zeros((3, 3)), np.ones(3), np.zeros(3, int))
     with pytest.raises(ValueError, match="volumes > 0"):
         find_fragments(np.zeros((3, 3)), np.array([1.0, 0.0, 1.0]), np.zeros(3, bool))
+
+
+def test_pairs_tested_in_chunks_give_the_same_fragments(monkeypatch):
+    """``_components`` tests the candidate pairs PAIR_CHUNK at a time (bounded memory): chunks
+    of 7 pairs give the labels of one chunk."""
+    pts = mixed_cloud()
+    failed = np.zeros(len(pts), bool)
+    whole = analyse(pts, failed)
+    monkeypatch.setattr(fragments_module, "PAIR_CHUNK", 7)
+    chunked = analyse(pts, failed)
+    assert np.array_equal(whole.labels, chunked.labels) and len(whole) > 3
+    np.testing.assert_array_equal(whole.disk_radius, chunked.disk_radius)
