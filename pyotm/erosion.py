@@ -159,6 +159,7 @@ class EpsilonNeighbours:
     def _build(self, x: np.ndarray, intact: np.ndarray) -> None:
         keep = np.flatnonzero(intact)
         radius = self.epsilon + self.skin
+        self.indptr = self.indices = self.checked_list = None  # released before the new list
         if len(keep):
             cells = self._cells(x, keep, radius)  # its order: the intact points by cell
             self.indptr, self.indices = within_radius(cells, x, np.full(len(x), radius),
@@ -242,6 +243,11 @@ def _rates(x, mass, energy_density, failed, indptr, indices, C, epsilon, threads
     return g
 
 
+#: relative margin of ``within_reach``: the rounding of a ball's sums (tens of terms, 1e-16
+#: each) is far below it, so no point that the full evaluation fails is left out
+REACH_MARGIN = 1e-12
+
+
 def within_reach(energy_density, failed, indptr, indices, critical_energy_density) -> np.ndarray:
     """Indices (np.intc, sorted) of the intact points whose G of eq. (3) can reach G_c: those with
     an intact point of ``W >= critical_energy_density`` (``G_c / (C eps)``, with a relative
@@ -265,11 +271,6 @@ def within_reach(energy_density, failed, indptr, indices, critical_energy_densit
     near[indices[offsets]] = True
     near &= ~failed
     return np.flatnonzero(near).astype(np.intc)
-
-
-#: relative margin of ``within_reach``: the rounding of a ball's sums (tens of terms, 1e-16
-#: each) is far below it, so no point that the full evaluation fails is left out
-REACH_MARGIN = 1e-12
 
 
 class Eigenerosion:

@@ -278,6 +278,7 @@ class NodalNeighbourhoods:
         points get empty rows (and are marked unchecked: needing one again rebuilds)."""
         skip = np.zeros(len(x_points), dtype=bool) if skip is None else skip
         radius = np.asarray(support_radius, dtype=np.float64) * (1 + self.skin)
+        self.indptr = self.indices = self._transposed = None  # released before the new lists
         if np.all(skip) or len(x_nodes) == 0:
             self.indptr = np.zeros(len(x_points) + 1, dtype=np.intc)
             self.indices = np.zeros(0, dtype=np.intc)

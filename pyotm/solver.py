@@ -435,8 +435,21 @@ class Simulation:
             intact = ~mp.failed
             mp.spacing[intact] = mp.spacing0[intact] * mp.stretch_max[intact]
             self._critical_length = mp.length0 * mp.stretch_min
+            self._release_shape()
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius(),
                                        skip=self.discarded)
+
+    def _release_shape(self) -> None:
+        """Keep of the current shape functions what the next update reads, and let them go, so
+        that a rebuild of the lists they view does not hold the old lists beside the new ones:
+        the multipliers (the warm start's history) and the kinetic energy that each failed,
+        connected point lumps with them (what it takes off the nodes if the update loses it:
+        its new row is then zeros). The nodes do not move between here and the update."""
+        mp, shape = self.material_points, getattr(self, "shape", None)
+        at_risk = np.flatnonzero(mp.failed & ~self.discarded).astype(np.intc)
+        self._lumped = at_risk, self._lumped_speed_squared(shape, at_risk)
+        self._lam_last = None if shape is None else shape.lam
+        self.shape = None
 
     def update_shape_functions(self, recompute: bool = False) -> None:
         """Lines 10-11: max-ent shape functions and gradients at the new positions.
@@ -451,11 +464,8 @@ class Simulation:
         """
         with self._timed("shape functions"):
             nb, mp, pb = self.neighbourhoods, self.material_points, self.problem
-            # the kinetic energy that each failed, connected point lumps now, with the N_a that
-            # lump its mass: what it takes off the nodes if this update loses it (its new row is
-            # zeros); taken before the update overwrites the values
-            at_risk = np.flatnonzero(mp.failed & ~self.discarded).astype(np.intc)
-            lumped = at_risk, self._lumped_speed_squared(getattr(self, "shape", None), at_risk)
+            if getattr(self, "shape", None) is not None:  # called without the lists' update
+                self._release_shape()
             retry = None if recompute else self._warm_start()
             try:
                 shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
@@ -476,7 +486,7 @@ class Simulation:
                                       f"(x = {mp.x[p].tolist()} m): {reason}",
                                       step=self.step_count, time=self.time, point=p)
             if np.any(lost & ~self.discarded):
-                self._discard(self.discarded | lost, lumped)
+                self._discard(self.discarded | lost, self._lumped)
             self.shape = shape
 
     def _warm_start(self) -> np.ndarray | None:
@@ -491,7 +501,7 @@ class Simulation:
         which the update skips, keep their last multipliers. An update called between steps
         (no time has passed) starts from the last multipliers and adds nothing to the history."""
         mp, state = self.material_points, self.state
-        last = self.shape.lam
+        last = self._lam_last
         if not self._dt > 0.0:  # an update between steps, at the time of the last: no history
             np.copyto(mp.lam0, last)
             return None
@@ -532,15 +542,15 @@ class Simulation:
     def _shape_buffers(self, nnz: int) -> tuple[np.ndarray, np.ndarray]:
         """Arrays ``values (nnz,)`` and ``gradients (nnz, 3)`` for the next shape functions:
         views of one pair of buffers kept between steps and overwritten in place (nothing reads
-        the previous functions once the update starts: :meth:`update_shape_functions` takes what
-        the points it may lose lump before). When the Verlet lists outgrow them, the old pair
-        (and ``self.shape``, which views it) is released before a pair ``BUFFER_HEADROOM``
-        larger is made, so that two never coexist. So ``self.shape`` stays valid until the next
-        update, not beyond: a caller that keeps shape functions across steps copies them.
+        the previous functions once the update starts: :meth:`_release_shape` took what the
+        update needs of them). When the Verlet lists outgrow them, the old pair is released
+        before a pair ``BUFFER_HEADROOM`` larger is made, so that two never coexist. So
+        ``self.shape`` stays valid until the next update, not beyond: a caller that keeps shape
+        functions across steps copies them.
         """
         buffers = getattr(self, "_buffers", None)
         if buffers is None or len(buffers[0]) < nnz:
-            self._buffers = buffers = self.shape = None
+            self._buffers = buffers = None
             capacity = int(nnz * (1 + BUFFER_HEADROOM)) + 1
             self._buffers = buffers = (np.empty(capacity), np.empty((capacity, 3)))
         return buffers[0][:nnz], buffers[1][:nnz]

@@ -45,8 +45,8 @@ def test_reused_buffers_give_the_results_of_fresh_arrays():
 
 
 def test_buffers_grow_once_with_headroom_and_the_old_pair_is_released():
-    """Lists that outgrow the buffers get a pair BUFFER_HEADROOM larger; no copy of the old
-    pair is kept (``self.shape`` viewed it)."""
+    """Lists that outgrow the buffers get a pair BUFFER_HEADROOM larger; the old pair is gone
+    (``_release_shape``, at the lists' update, let go of the functions that viewed it)."""
     import gc
     import weakref
 
@@ -59,6 +59,7 @@ def test_buffers_grow_once_with_headroom_and_the_old_pair_is_released():
     old = weakref.ref(values)
     del values, gradients
     larger = len(sim._buffers[0]) + 1  # than the capacity
+    sim._release_shape()
     v, g = sim._shape_buffers(larger)
     gc.collect()
     assert old() is None and sim.shape is None
@@ -101,3 +102,36 @@ def test_supports_and_unconnected_points_equal_their_definitions(no_array_copies
     failed = sim.material_points.failed
     assert np.array_equal(discarded, ref.discarded_points(indptr, indices, failed))
     assert np.any(discarded) and np.any(failed & ~discarded)
+
+
+def test_a_rebuild_of_the_lists_does_not_hold_the_old_ones(monkeypatch):
+    """At a rebuild of the nodal Verlet lists and of the epsilon-lists, the old lists are gone
+    when the new ones are made: nothing else (the shape functions, the erosion's check) holds
+    them, so the two never coexist."""
+    import gc
+    import weakref
+
+    import pyotm.erosion as erosion_module
+    import pyotm.neighbours as neighbours_module
+
+    sim = split_bar()
+    run(sim, 3)
+    nb, eps = sim.neighbourhoods, sim.problem.erosion.neighbours
+    old = {"nodal": weakref.ref(nb.indices), "epsilon": weakref.ref(eps.indices)}
+    alive_at_build = {}
+
+    def spying(name, search):
+        def within_radius(*args, **kwargs):
+            gc.collect()
+            alive_at_build[name] = old[name]() is not None
+            return search(*args, **kwargs)
+        return within_radius
+
+    monkeypatch.setattr(neighbours_module, "within_radius",
+                        spying("nodal", neighbours_module.within_radius))
+    monkeypatch.setattr(erosion_module, "within_radius",
+                        spying("epsilon", erosion_module.within_radius))
+    sim._release_shape()  # as at the lists' update (line 9)
+    nb._build(sim.nodes.x, sim.material_points.x, sim.support_radius(), sim.discarded)
+    eps._build(sim.material_points.x, ~sim.material_points.failed)
+    assert alive_at_build == {"nodal": False, "epsilon": False}
