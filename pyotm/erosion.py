@@ -196,6 +196,11 @@ class EpsilonNeighbours:
         return not np.any(missing)
 
 
+#: rows of a candidate list checked at once by ``energy_release_rate`` (its temporaries: 5 B
+#: per entry of the block, so that a new list's check stays small beside the list)
+ROW_CHUNK = 2**16
+
+
 def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: float,
                         epsilon: float, threads: int | None = None) -> np.ndarray:
     """Energy-release rate G (M,) [J/m^2] of every material point, eq. (3); 0 for failed points.
@@ -212,9 +217,12 @@ def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: flo
     energy_density = _per_point("energy_density", energy_density, m)
     failed = _per_point("failed", failed, m, np.bool_)
     indptr, indices = _csr(indptr, indices, m, m, "material-point indices")
-    if np.any(indices == np.repeat(np.arange(m, dtype=np.intc), np.diff(indptr))):
-        raise ValueError("indices must not list a point among its own neighbours (p is always "
-                         "in its own ball and is counted once by the kernel)")
+    for lo in range(0, m, ROW_CHUNK):  # rows a block at a time: bounded temporaries
+        hi = min(lo + ROW_CHUNK, m)
+        rows = np.repeat(np.arange(lo, hi, dtype=np.intc), np.diff(indptr[lo:hi + 1]))
+        if np.any(indices[indptr[lo]:indptr[hi]] == rows):
+            raise ValueError("indices must not list a point among its own neighbours (p is "
+                             "always in its own ball and is counted once by the kernel)")
     C = _positive("C", C)
     epsilon = _positive("epsilon", epsilon)
     intact = ~failed

@@ -95,6 +95,21 @@ def test_kernel_wrapper_rejects_bad_input(bad, message):
         energy_release_rate(**args)
 
 
+def test_the_self_reference_check_runs_block_by_block(monkeypatch):
+    """The check that no row lists its own point runs ROW_CHUNK rows at a time: with blocks of
+    2 rows it finds a self-reference in the last block and passes a valid list."""
+    import pyotm.erosion as erosion_module
+
+    monkeypatch.setattr(erosion_module, "ROW_CHUNK", 2)
+    args = dict(x=np.zeros((5, 3)), mass=np.ones(5), energy_density=np.ones(5),
+                failed=np.zeros(5, bool), indptr=np.array([0, 1, 2, 3, 4, 5], dtype=np.intc),
+                indices=np.array([1, 0, 3, 2, 4], dtype=np.intc), C=C_3D, epsilon=1.0)
+    with pytest.raises(ValueError, match="own neighbours"):
+        energy_release_rate(**args)
+    args["indices"] = np.array([1, 0, 3, 2, 2], dtype=np.intc)
+    assert energy_release_rate(**args).shape == (5,)
+
+
 # --- the criterion on known fields --------------------------------------------------------------
 
 def uniaxial_bar(sigma, h=1e-3, n=(24, 6, 6)):
