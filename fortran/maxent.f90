@@ -72,28 +72,24 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, x, xa, h, gamma, cutoff2, i
     end do
     if (kept < 4) then
       status(p) = 4
-      do k = 1, kept
-        values(slot(k)) = 0d0
-        gradients(:, slot(k)) = 0d0
+    else
+      do k = 1, kept  ! the prior's exponent, the same at every Newton iterate
+        prior(k) = -gamma * dot_product(dh(:, k), dh(:, k))
       end do
-      cycle
-    end if
-    do k = 1, kept  ! the prior's exponent, the same at every Newton iterate
-      prior(k) = -gamma * dot_product(dh(:, k), dh(:, k))
-    end do
-    lh = lam(:, p) * h(p)
-    call maxent_newton(kept, dh(:, 1:kept), prior(1:kept), tol, max_iter, lh, nval(1:kept), &
-                       r, jac, iterations(p), status(p))
-    if (use_retry /= 0 .and. (status(p) == 1 .or. status(p) == 2)) then  ! again, from lam_retry
-      first_try = iterations(p)
-      lh = lam_retry(:, p) * h(p)
+      lh = lam(:, p) * h(p)
       call maxent_newton(kept, dh(:, 1:kept), prior(1:kept), tol, max_iter, lh, nval(1:kept), &
                          r, jac, iterations(p), status(p))
-      iterations(p) = iterations(p) + first_try
+      if (use_retry /= 0 .and. (status(p) == 1 .or. status(p) == 2)) then  ! from lam_retry
+        first_try = iterations(p)
+        lh = lam_retry(:, p) * h(p)
+        call maxent_newton(kept, dh(:, 1:kept), prior(1:kept), tol, max_iter, lh, &
+                           nval(1:kept), r, jac, iterations(p), status(p))
+        iterations(p) = iterations(p) + first_try
+      end if
+      lam(:, p) = lh / h(p)
+      if (status(p) == 0) call maxent_gradients(kept, r, jac, h(p), nval(1:kept), &
+                                                dh(:, 1:kept), status(p))
     end if
-    lam(:, p) = lh / h(p)
-    if (status(p) == 0) call maxent_gradients(kept, r, jac, h(p), nval(1:kept), dh(:, 1:kept), &
-                                              status(p))
     if (status(p) == 0) then
       do k = 1, kept
         values(slot(k)) = nval(k)

@@ -211,6 +211,12 @@ def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: flo
     constant (``C_3D``); epsilon: radius of the ball [m]. Failed neighbours are left out of both
     sums of eq. (3)-(4).
     """
+    args = _rate_arguments(x, mass, energy_density, failed, indptr, indices, C, epsilon)
+    return _rates(*args, threads)
+
+
+def _rate_arguments(x, mass, energy_density, failed, indptr, indices, C, epsilon) -> tuple:
+    """The arguments of :func:`energy_release_rate`, checked (``ValueError`` naming the bad one)."""
     x = _positions("x", x)
     m = len(x)
     mass = _per_point("mass", mass, m)
@@ -228,7 +234,7 @@ def energy_release_rate(x, mass, energy_density, failed, indptr, indices, C: flo
     intact = ~failed
     if not np.all(mass[intact] > 0.0):
         raise ValueError(f"mass of intact points must be > 0, got min {mass[intact].min()!r}")
-    return _rates(x, mass, energy_density, failed, indptr, indices, C, epsilon, threads)
+    return x, mass, energy_density, failed, indptr, indices, C, epsilon
 
 
 def _rates(x, mass, energy_density, failed, indptr, indices, C, epsilon, threads,
@@ -318,17 +324,17 @@ class Eigenerosion:
         failed = _per_point("failed", failed, len(mass), np.bool_)
         indptr, indices = self.neighbours.update(x, ~failed)
         if self.neighbours.checked_list is not indices:  # a new list: check it once
-            energy_release_rate(x, mass, energy_density, failed, indptr, indices, self.C,
-                                self.epsilon, threads)
+            _rate_arguments(x, mass, energy_density, failed, indptr, indices, self.C,
+                            self.epsilon)
             self.neighbours.checked_list = indices
         points = None
         if only_within_reach:
             points = within_reach(energy_density, failed, indptr, indices,
                                   self.critical_energy_release_rate / (self.C * self.epsilon))
-        self.last_evaluated = np.ones(len(mass), dtype=bool)
-        if points is not None:
-            self.last_evaluated[...] = False
+            self.last_evaluated = np.zeros(len(mass), dtype=bool)
             self.last_evaluated[points] = True
+        else:
+            self.last_evaluated = np.ones(len(mass), dtype=bool)
         return _rates(x, mass, energy_density, failed, indptr, indices, self.C, self.epsilon,
                       threads, points)
 

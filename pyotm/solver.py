@@ -550,7 +550,7 @@ class Simulation:
         """
         buffers = getattr(self, "_buffers", None)
         if buffers is None or len(buffers[0]) < nnz:
-            self._buffers = buffers = None
+            self._buffers = buffers = None  # the old pair goes before the new one is made
             capacity = int(nnz * (1 + BUFFER_HEADROOM)) + 1
             self._buffers = buffers = (np.empty(capacity), np.empty((capacity, 3)))
         return buffers[0][:nnz], buffers[1][:nnz]
