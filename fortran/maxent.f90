@@ -26,17 +26,27 @@
 ! functions of the coordinates y = T_p x / h, so grad_x N_a = T_p^T grad_y N_a / h and the
 ! consistency conditions hold in x as in y. metric(:, :, p) holds T_p transposed (a C-ordered
 ! (m, 3, 3) array of the T_p, passed as its transpose); with use_metric = 0 it is not read.
-subroutine maxent_shape_functions(m, n, nnz, mm, mr, x, xa, h, gamma, cutoff2, indptr, indices, &
-                                  active, use_metric, metric, tol, max_iter, use_retry, lam_retry, &
-                                  lam, values, gradients, iterations, status)
+! Output rows: with use_compact = 0 row p of values/gradients is row p of the candidate list
+! (out_ptr = indptr, out_indices not written). With use_compact /= 0 row p is the slots
+! out_ptr(p) + 1 .. out_ptr(p + 1): the kept nodes first, in the order of the candidate row,
+! with their ids in out_indices, then slots of value 0 (the id of the last kept node, or of the
+! first candidate) to the end of the row; a point whose kept nodes do not fit gets status 5,
+! a row of zeros and lam unchanged. kept_count(p): the nodes within the support (0 where
+! inactive), in either case.
+subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, cutoff2, indptr, &
+                                  indices, active, use_metric, metric, tol, max_iter, use_retry, &
+                                  lam_retry, use_compact, out_ptr, out_indices, lam, values, &
+                                  gradients, kept_count, iterations, status)
   implicit none
-  integer, intent(in) :: m, n, nnz, mm, mr, max_iter, use_metric, use_retry
+  integer, intent(in) :: m, n, nnz, mm, mr, nout, ni, max_iter, use_metric, use_retry
+  integer, intent(in) :: use_compact
   real(8), intent(in) :: x(3, m), xa(3, n), h(m), gamma, cutoff2, tol, metric(3, 3, mm)
   real(8), intent(in) :: lam_retry(3, mr)
-  integer, intent(in) :: indptr(m + 1), indices(nnz), active(m)
-  real(8), intent(inout) :: lam(3, m), values(nnz), gradients(3, nnz)
+  integer, intent(in) :: indptr(m + 1), indices(nnz), active(m), out_ptr(m + 1)
+  integer, intent(inout) :: out_indices(ni), kept_count(m)
+  real(8), intent(inout) :: lam(3, m), values(nout), gradients(3, nout)
   integer, intent(inout) :: iterations(m), status(m)
-  integer :: p, k, kept, longest, first_try
+  integer :: p, k, kept, longest, first_try, q
   real(8) :: lh(3), r(3), jac(3, 3), d(3)
   real(8), allocatable :: dh(:, :), prior(:), nval(:)
   integer, allocatable :: slot(:)
@@ -45,7 +55,7 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, x, xa, h, gamma, cutoff2, i
   do p = 1, m
     longest = max(longest, indptr(p + 1) - indptr(p))
   end do
-  !$omp parallel private(p, k, kept, first_try, lh, r, jac, d, dh, prior, nval, slot)
+  !$omp parallel private(p, k, kept, first_try, q, lh, r, jac, d, dh, prior, nval, slot)
   allocate(dh(3, max(longest, 1)), prior(max(longest, 1)), nval(max(longest, 1)), &
            slot(max(longest, 1)))
   !$omp do schedule(dynamic, 64)
@@ -53,9 +63,9 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, x, xa, h, gamma, cutoff2, i
     kept = 0
     iterations(p) = 0
     status(p) = 0
+    kept_count(p) = 0
     if (active(p) == 0) then  ! an inactive point gets a row of zeros
-      values(indptr(p) + 1:indptr(p + 1)) = 0d0
-      gradients(:, indptr(p) + 1:indptr(p + 1)) = 0d0
+      call zero_row(p, 0)
       cycle
     end if
     do k = indptr(p) + 1, indptr(p + 1)
@@ -65,11 +75,19 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, x, xa, h, gamma, cutoff2, i
         kept = kept + 1
         dh(:, kept) = d
         slot(kept) = k
-      else  ! a candidate outside the support: N_a = 0, grad N_a = 0
+      else if (use_compact == 0) then  ! a candidate outside the support: N_a = 0, grad N_a = 0
         values(k) = 0d0
         gradients(:, k) = 0d0
       end if
     end do
+    kept_count(p) = kept
+    if (use_compact /= 0) then
+      if (kept > out_ptr(p + 1) - out_ptr(p)) then  ! the row is too short: say so, touch nothing
+        status(p) = 5
+        call zero_row(p, 0)
+        cycle
+      end if
+    end if
     if (kept < 4) then
       status(p) = 4
     else
@@ -90,25 +108,53 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, x, xa, h, gamma, cutoff2, i
       if (status(p) == 0) call maxent_gradients(kept, r, jac, h(p), nval(1:kept), &
                                                 dh(:, 1:kept), status(p))
     end if
-    if (status(p) == 0) then
-      do k = 1, kept
-        values(slot(k)) = nval(k)
+    do k = 1, kept
+      q = slot(k)
+      if (use_compact /= 0) then
+        q = out_ptr(p) + k
+        out_indices(q) = indices(slot(k))
+      end if
+      if (status(p) == 0) then
+        values(q) = nval(k)
         if (use_metric /= 0) then
-          gradients(:, slot(k)) = matmul(metric(:, :, p), dh(:, k))
+          gradients(:, q) = matmul(metric(:, :, p), dh(:, k))
         else
-          gradients(:, slot(k)) = dh(:, k)
+          gradients(:, q) = dh(:, k)
         end if
-      end do
-    else
-      do k = 1, kept
-        values(slot(k)) = 0d0
-        gradients(:, slot(k)) = 0d0
-      end do
-    end if
+      else
+        values(q) = 0d0
+        gradients(:, q) = 0d0
+      end if
+    end do
+    if (use_compact /= 0) call zero_row(p, kept)
   end do
   !$omp end do
   deallocate(dh, prior, nval, slot)
   !$omp end parallel
+contains
+  ! The output slots of row p after the first `first` ones: value and gradient 0 (the id of
+  ! the last kept node, or of the first candidate, or 0, in compact rows).
+  subroutine zero_row(p, first)
+    integer, intent(in) :: p, first
+    integer :: lo, hi, pad
+    if (use_compact == 0) then
+      lo = indptr(p) + first + 1
+      hi = indptr(p + 1)
+    else
+      lo = out_ptr(p) + first + 1
+      hi = out_ptr(p + 1)
+      if (first > 0) then
+        pad = out_indices(lo - 1)
+      else if (indptr(p + 1) > indptr(p)) then
+        pad = indices(indptr(p) + 1)
+      else
+        pad = 0
+      end if
+      out_indices(lo:hi) = pad
+    end if
+    values(lo:hi) = 0d0
+    gradients(:, lo:hi) = 0d0
+  end subroutine zero_row
 end subroutine maxent_shape_functions
 
 ! Newton iteration on log Z for the scaled multiplier lh (A&O section 4.2), with a backtracking
@@ -280,3 +326,35 @@ subroutine maxent_gradients(k, r, jac, h, nval, grad, status)
     grad(:, a) = -(nval(a) / h) * matmul(jinv, grad(:, a) - r)
   end do
 end subroutine maxent_gradients
+
+! Warm start of the next max-ent update (the solver's _warm_start), one pass per point:
+! lam0 = w(1) lam_last + w(2) lam_past(:, 1) + ... + w(nw) lam_past(:, nw - 1), summed in that
+! order, or lam_last where keep(p) /= 0 (points the update skips keep their multipliers); then
+! the history moves on one place: lam_past(:, i + 1) <- lam_past(:, i), lam_past(:, 1) <- lam_last.
+! nw - 1 <= npast past multipliers enter (nw = 1: lam0 = w(1) lam_last).
+subroutine maxent_extrapolate(m, npast, nw, lam_last, weights, keep, lam_past, lam0)
+  implicit none
+  integer, intent(in) :: m, npast, nw
+  real(8), intent(in) :: lam_last(3, m), weights(nw)
+  integer, intent(in) :: keep(m)
+  real(8), intent(inout) :: lam_past(3, npast, m), lam0(3, m)
+  integer :: p, i
+  real(8) :: l(3)
+  !$omp parallel do private(p, i, l) schedule(static)
+  do p = 1, m
+    if (keep(p) /= 0) then
+      l = lam_last(:, p)
+    else
+      l = lam_last(:, p) * weights(1)
+      do i = 2, nw
+        l = l + weights(i) * lam_past(:, i - 1, p)
+      end do
+    end if
+    lam0(:, p) = l
+    do i = npast, 2, -1
+      lam_past(:, i, p) = lam_past(:, i - 1, p)
+    end do
+    if (npast > 0) lam_past(:, 1, p) = lam_last(:, p)
+  end do
+  !$omp end parallel do
+end subroutine maxent_extrapolate

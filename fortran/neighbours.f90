@@ -273,39 +273,109 @@ subroutine displacement_bound(n, m, ncell, xt, ut, x, u, low, cell, dims, lo, hi
   integer, intent(in) :: n, m, ncell, dims(3)
   real(8), intent(in) :: xt(3, n), ut(3, n), x(3, m), u(3, m), low(3), cell
   real(8), intent(inout) :: lo(3, ncell), hi(3, ncell), b(m)
-  integer :: t, p, c, k(3), di, dj, dl, q
-  real(8) :: far(3), s
+  integer :: t, p
 
   lo = huge(1.0d0)
   hi = -huge(1.0d0)
   do t = 1, n
-    k = int(floor((xt(:, t) - low) / cell)) + 1
-    k = max(1, min(dims - 2, k))
-    c = 1 + k(1) + dims(1) * (k(2) + dims(2) * k(3))
-    lo(:, c) = min(lo(:, c), ut(:, t))
-    hi(:, c) = max(hi(:, c), ut(:, t))
+    call box_add(ncell, dims, low, cell, xt(:, t), ut(:, t), lo, hi)
   end do
-  !$omp parallel do schedule(static) private(k, c, di, dj, dl, q, far, s)
+  !$omp parallel do schedule(static)
   do p = 1, m
-    k = floor(max(-1.0d0, min(dble(dims), (x(:, p) - low) / cell))) + 1
-    k = max(0, min(dims - 1, k))
-    far = 0.0d0
-    s = -1.0d0
-    do dl = max(0, k(3) - 1), min(dims(3) - 1, k(3) + 1)
-      do dj = max(0, k(2) - 1), min(dims(2) - 1, k(2) + 1)
-        do di = max(0, k(1) - 1), min(dims(1) - 1, k(1) + 1)
-          q = 1 + di + dims(1) * (dj + dims(2) * dl)
-          if (lo(1, q) > hi(1, q)) cycle  ! an empty cell
-          far = max(far, abs(u(:, p) - lo(:, q)), abs(hi(:, q) - u(:, p)))
-          s = 0.0d0
-        end do
-      end do
-    end do
-    if (s < 0.0d0) then
-      b(p) = 0.0d0
-    else
-      b(p) = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
-    end if
+    call box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u(:, p), b(p))
   end do
   !$omp end parallel do
 end subroutine displacement_bound
+
+! exceeded(1) = the number of points p with active(p) /= 0 that some target may have come
+! within `cell` of since the reference by more than slack(p) (slack(1) for every point where
+! ms = 1): displacements from positions, ut = xt - xt0 over the targets with tactive(t) /= 0
+! and u = x - x0, and for each point the smaller of two upper bounds of |u_t - u(p)| over the
+! targets now within `cell`: the global one, max_t |u_t - u_mean| + |u(p) - u_mean| (u_mean the
+! targets' mean displacement, so that a body in flight costs nothing), and the local one of
+! displacement_bound (the same cells and boxes). Nothing per point is stored.
+subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active, slack, low, &
+                                cell, dims, lo, hi, exceeded)
+  implicit none
+  integer, intent(in) :: n, m, ncell, ms, dims(3), tactive(n), active(m)
+  real(8), intent(in) :: xt(3, n), xt0(3, n), x(3, m), x0(3, m), slack(ms), low(3), cell
+  real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
+  integer, intent(inout) :: exceeded(1)
+  integer :: t, p, nt, count
+  real(8) :: mean(3), ut(3), u(3), far2, g, b, s
+
+  exceeded(1) = 0
+  mean = 0.0d0
+  nt = 0
+  do t = 1, n
+    if (tactive(t) == 0) cycle
+    mean = mean + (xt(:, t) - xt0(:, t))
+    nt = nt + 1
+  end do
+  if (nt == 0) return
+  mean = mean / nt
+  lo = huge(1.0d0)
+  hi = -huge(1.0d0)
+  far2 = 0.0d0
+  do t = 1, n
+    if (tactive(t) == 0) cycle
+    ut = xt(:, t) - xt0(:, t)
+    far2 = max(far2, sum((ut - mean)**2))
+    call box_add(ncell, dims, low, cell, xt(:, t), ut, lo, hi)
+  end do
+  g = sqrt(far2)
+  count = 0
+  !$omp parallel do schedule(static) private(u, b, s) reduction(+:count)
+  do p = 1, m
+    if (active(p) == 0) cycle
+    s = slack(min(p, ms))
+    u = x(:, p) - x0(:, p)
+    if (g + sqrt(sum((u - mean)**2)) <= s) cycle
+    call box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, b)
+    if (b > s) count = count + 1
+  end do
+  !$omp end parallel do
+  exceeded(1) = count
+end subroutine displacement_exceeds
+
+! Adds displacement ut of a target at xt to the box [lo, hi] of its cell (see displacement_bound).
+subroutine box_add(ncell, dims, low, cell, xt, ut, lo, hi)
+  implicit none
+  integer, intent(in) :: ncell, dims(3)
+  real(8), intent(in) :: low(3), cell, xt(3), ut(3)
+  real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
+  integer :: k(3), c
+  k = int(floor((xt - low) / cell)) + 1
+  k = max(1, min(dims - 2, k))
+  c = 1 + k(1) + dims(1) * (k(2) + dims(2) * k(3))
+  lo(:, c) = min(lo(:, c), ut)
+  hi(:, c) = max(hi(:, c), ut)
+end subroutine box_add
+
+! b = the distance from u to the farthest corner of the boxes of the 3 x 3 x 3 cells around the
+! cell of x (clipped to the grid), 0 if they are all empty (see displacement_bound).
+subroutine box_bound(ncell, dims, low, cell, lo, hi, x, u, b)
+  implicit none
+  integer, intent(in) :: ncell, dims(3)
+  real(8), intent(in) :: low(3), cell, lo(3, ncell), hi(3, ncell), x(3), u(3)
+  real(8), intent(out) :: b
+  integer :: k(3), di, dj, dl, q
+  real(8) :: far(3)
+  logical :: any_target
+  k = floor(max(-1.0d0, min(dble(dims), (x - low) / cell))) + 1
+  k = max(0, min(dims - 1, k))
+  far = 0.0d0
+  any_target = .false.
+  do dl = max(0, k(3) - 1), min(dims(3) - 1, k(3) + 1)
+    do dj = max(0, k(2) - 1), min(dims(2) - 1, k(2) + 1)
+      do di = max(0, k(1) - 1), min(dims(1) - 1, k(1) + 1)
+        q = 1 + di + dims(1) * (dj + dims(2) * dl)
+        if (lo(1, q) > hi(1, q)) cycle  ! an empty cell
+        far = max(far, abs(u - lo(:, q)), abs(hi(:, q) - u))
+        any_target = .true.
+      end do
+    end do
+  end do
+  b = 0.0d0
+  if (any_target) b = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
+end subroutine box_bound

@@ -23,7 +23,7 @@ import numpy as np
 
 from . import _kernels
 from ._threads import using_threads
-from .neighbours import (CELL_FRACTION, CellList, count_missing, local_displacement_bound,
+from .neighbours import (CELL_FRACTION, CellList, count_missing, displacement_exceeds,
                          within_radius)
 
 #: Normalising constant of eq. (3) in 3-D: the value for which the ball average of the LEFM
@@ -108,11 +108,12 @@ class EpsilonNeighbours:
     The list holds every pair of intact points closer than ``epsilon + skin`` at the positions
     of its last build, found through a cell list of the intact points in two OpenMP passes of
     ``fortran/neighbours.f90`` (count, then fill) straight into CSR, rows in increasing order:
-    the pairs of a cKDTree ``query_pairs`` (tests/test_cell_lists.py). A pair's distance has
-    changed since then by at most ``2 max_p |u_p - u_mean|`` (``u_mean`` the mean displacement
-    of the points that count, so a body in flight costs nothing), or locally by the displacements
-    of the points near each (``local_displacement_bound``); while either is within the skin, no
-    neighbour can be missing. When it is not, the list is checked exactly: through a new
+    the pairs of a cKDTree ``query_pairs`` (tests/test_cell_lists.py). The distance of a pair
+    (p, q) has changed since then by at most ``max_q |u_q - u_mean| + |u_p - u_mean|``
+    (``u_mean`` the mean displacement of the points that count, so a body in flight costs
+    nothing), or locally by the displacements of the points near p; while the smaller is
+    within the skin at every point whose row is needed (``displacement_exceeds``), no
+    neighbour of those can be missing. When it is not, the list is checked exactly: through a new
     cell list, the intact points within ``epsilon + skin/2`` of each intact point that its row
     lacks are counted (``count_missing``); if there are none, the list is kept and the bound
     starts again from the current positions with half the skin, otherwise it is rebuilt. The
@@ -133,18 +134,28 @@ class EpsilonNeighbours:
         self.indptr = self.indices = None
         self.checked_list = None  # the indices array that Eigenerosion last validated
 
-    def update(self, x: np.ndarray, intact=None) -> tuple[np.ndarray, np.ndarray]:
+    def release(self) -> None:
+        """Let the list go; the next :meth:`update` builds it again."""
+        self.indptr = self.indices = self.checked_list = self._x_reference = None
+        self._covered = 0.0
+
+    def update(self, x: np.ndarray, intact=None, needed=None) -> tuple[np.ndarray, np.ndarray]:
         """CSR candidate list (indptr (M+1,), indices (nnz,), np.intc) valid at positions ``x``.
 
         ``intact`` (M,) bool, optional: only these points need neighbours (eq. 3 ignores failed
         points, and failure is final). The list is then built over them, and only their motion
         counts for a rebuild, so that eroded debris flying off does not force one every step.
+        ``needed`` (M,) bool, optional (default ``intact``): the intact points whose rows must be
+        complete now; the local bound is taken at them alone (the targets are every intact
+        point), so the other rows may lack pairs after this call. The list itself, and its
+        reference after an exact check or a build, are complete for every intact point.
         """
         x = _positions("x", x)
         intact = np.ones(len(x), dtype=bool) if intact is None else np.asarray(intact, dtype=bool)
+        needed = intact if needed is None else intact & np.asarray(needed, dtype=bool)
         if self._x_reference is None or self._x_reference.shape != x.shape:
             self._build(x, intact)
-        elif not self._within_bound(x, intact):
+        elif not self._within_bound(x, intact, needed):
             radius = self.epsilon + 0.5 * self.skin
             if self._complete(x, intact, radius):
                 self._x_reference, self._covered = x.copy(), radius
@@ -170,20 +181,15 @@ class EpsilonNeighbours:
         self._x_reference, self._covered = x.copy(), radius
         self.builds += 1
 
-    def _within_bound(self, x: np.ndarray, intact: np.ndarray) -> bool:
-        """Whether no pair can have come within epsilon since the reference: by the global
-        bound, and where that fails by the local one (``local_displacement_bound``: the
-        intact points within epsilon of each)."""
-        u = (x - self._x_reference)[intact]
-        if not len(u):
-            return True
-        slack = self._covered - self.epsilon
-        spread = u - u.mean(axis=0)
-        if 2.0 * np.sqrt(np.einsum("ij,ij->i", spread, spread).max()) <= slack:
-            return True
-        x_intact = x[intact]
-        return bool(np.all(local_displacement_bound(x_intact, u, x_intact, u, self.epsilon)
-                           <= slack))
+    def _within_bound(self, x: np.ndarray, intact: np.ndarray, needed: np.ndarray) -> bool:
+        """Whether no intact point can have come within epsilon of a ``needed`` point since the
+        reference, by the smaller at each needed point of the global bound and the local one
+        (:func:`displacement_exceeds`, the intact points as targets). A pair's distance has
+        changed by at most |u_q - u_p|, so the bound at p alone decides whether the row of p is
+        complete; no other row enters."""
+        return displacement_exceeds(x, self._x_reference, x, self._x_reference, self.epsilon,
+                                    self._covered - self.epsilon, targets=intact,
+                                    points=needed) == 0
 
     def _complete(self, x: np.ndarray, intact: np.ndarray, radius: float) -> bool:
         """Whether the list holds every pair of intact points within ``radius`` of each other."""
@@ -322,15 +328,24 @@ class Eigenerosion:
         ``only_within_reach``, at the points that can reach G_c (:func:`within_reach`) only,
         and zero at the others (whose G is below G_c); ``last_evaluated`` holds which."""
         failed = _per_point("failed", failed, len(mass), np.bool_)
-        indptr, indices = self.neighbours.update(x, ~failed)
-        if self.neighbours.checked_list is not indices:  # a new list: check it once
+        nb = self.neighbours
+        level = self.critical_energy_release_rate / (self.C * self.epsilon)
+        points = needed = None
+        if only_within_reach and nb.checked_list is not None and len(nb.indptr) == len(mass) + 1:
+            # the candidates of the hot points in the present list: where its rows are complete
+            # (the bound below), they hold every point within reach, and are all that is needed
+            points = within_reach(energy_density, failed, nb.indptr, nb.indices, level)
+            needed = np.zeros(len(mass), dtype=bool)
+            needed[points] = True
+        old = nb.indices
+        indptr, indices = nb.update(x, ~failed, needed)
+        if nb.checked_list is not indices:  # a new list: check it once
             _rate_arguments(x, mass, energy_density, failed, indptr, indices, self.C,
                             self.epsilon)
-            self.neighbours.checked_list = indices
-        points = None
+            nb.checked_list = indices
         if only_within_reach:
-            points = within_reach(energy_density, failed, indptr, indices,
-                                  self.critical_energy_release_rate / (self.C * self.epsilon))
+            if points is None or indices is not old:  # no list before, or a new one
+                points = within_reach(energy_density, failed, indptr, indices, level)
             self.last_evaluated = np.zeros(len(mass), dtype=bool)
             self.last_evaluated[points] = True
         else:

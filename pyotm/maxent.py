@@ -28,6 +28,7 @@ STATUS_TEXT = {
        "its neighbours, or they are coplanar",
     3: "the Hessian J of log Z is singular at the solution: the neighbours are coplanar",
     4: "fewer than 4 of its neighbours lie within the support radius",
+    5: "its row of the compact output is shorter than its support",  # only inside shape_functions
 }
 
 
@@ -40,7 +41,8 @@ class ShapeFunctions:
     lam : (M, 3) Lagrange multipliers lambda [1/m] (pass as ``lam0`` to warm-start the next call);
     iterations : (M,) np.intc, Newton iterations used at each point;
     status : (M,) np.intc, 0 where the point converged, else a key of ``STATUS_TEXT`` (only
-    with ``strict=False``; its row is then all zeros).
+    with ``strict=False``; its row is then all zeros);
+    support_size : (M,) np.intc, the nodes within the support of each point (0 where skipped).
     """
 
     indptr: np.ndarray
@@ -50,6 +52,7 @@ class ShapeFunctions:
     lam: np.ndarray
     iterations: np.ndarray
     status: np.ndarray
+    support_size: np.ndarray | None = None
 
 
 def support_radius(spacing, gamma: float = 1.8, tol0: float = 1e-6):
@@ -69,7 +72,7 @@ def ball_neighbours(nodes: np.ndarray, points: np.ndarray, radius) -> tuple[np.n
 
 def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=None, lam0=None,
                     lam_retry=None, threads=None, strict=True, skip=None, out=None,
-                    metric=None) -> ShapeFunctions:
+                    metric=None, capacity=None) -> ShapeFunctions:
     """Local max-ent shape functions N_a and gradients grad N_a at ``points``.
 
     N_a(x) = exp(-beta |x - x_a|^2 + lam . (x - x_a)) / Z(x, lam), beta = gamma / h^2, with lam
@@ -103,6 +106,15 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
     out : optional pair ``(values (nnz,), gradients (nnz, 3))`` of C-contiguous float64 arrays
         to write the result into (every entry is written), so that a time loop allocates
         nothing per step; ignored (new arrays are made) if their shapes do not fit the list.
+        With ``capacity``, a triple ``(values, gradients, indices)`` of at least the slots of
+        the compact rows (views of their first entries are used).
+    capacity : optional (M,) integer array >= 0: compact rows. Row p then holds
+        ``capacity[p]`` slots: the nodes within its support first (in the order of its
+        candidates; their N_a and grad N_a bitwise those of the full rows), then slots of value
+        and gradient zero (on the id of its last node). A row too short for its support is
+        lengthened to it and the call made again, so that any capacity gives the same
+        functions; the solver passes each point's last support size with ``CAPACITY_SLACK``
+        slots more, so that the rows hold ~45 instead of the ~65 candidates of a Verlet list.
     metric : optional (M, 3, 3) C-contiguous float array T_p: distances are measured as
         |T_p (x - x_a)| / h, an ellipsoidal support (docs/maxent.md, "Deformed supports"; the
         solver's ``support = "deformed"`` passes ``T_p = lambda_max F_p^-1``). The functions are
@@ -137,29 +149,74 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
             indptr, indices = _csr(neighbours, m, len(nodes))
         if strict:
             _check_neighbour_counts(indptr, support_radius(h, gamma, tol0))
-        nnz = len(indices)
-        values, gradients = _outputs(out, nnz)
         iterations = np.zeros(m, dtype=np.intc)
         status = np.zeros(m, dtype=np.intc)
+        kept = np.zeros(m, dtype=np.intc)
         active = np.ones(m, dtype=np.intc) if skip is None else _skip_mask(skip, m)
         transform = _NO_METRIC if metric is None else _metric(metric, m)
-        _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, -np.log(tol0) / gamma,
-                                        indptr, indices, active, int(metric is not None),
-                                        transform.T, RESIDUAL_TOL, MAX_ITERATIONS,
-                                        int(lam_retry is not None), retry.T, lam.T, values,
-                                        gradients.T, iterations, status)
+        start = lam.copy() if capacity is not None else None
+        while True:
+            if capacity is None:
+                out_ptr, out_indices = indptr, _NO_INDICES
+                values, gradients = _outputs(out, len(indices))
+            else:
+                capacity = _capacity(capacity, m)
+                out_ptr = np.zeros(m + 1, dtype=np.intc)
+                np.cumsum(capacity, out=out_ptr[1:])
+                values, gradients, out_indices = _compact_outputs(out, max(int(out_ptr[-1]), 1))
+            _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, -np.log(tol0) / gamma,
+                                            indptr, indices, active, int(metric is not None),
+                                            transform.T, RESIDUAL_TOL, MAX_ITERATIONS,
+                                            int(lam_retry is not None), retry.T,
+                                            int(capacity is not None), out_ptr, out_indices,
+                                            lam.T, values, gradients.T, kept, iterations, status)
+            short = status == 5
+            if not short.any():
+                break
+            capacity = np.where(short, kept, capacity)  # the same call with longer rows
+            np.copyto(lam, start)
+        if capacity is not None:  # the kernel had at least one slot; the rows have out_ptr[-1]
+            nout = int(out_ptr[-1])
+            indptr, indices = out_ptr, out_indices[:nout]
+            values, gradients = values[:nout], gradients[:nout]
     failed = np.flatnonzero(status)
     if failed.size and strict:
         p = int(failed[0])
         reason = STATUS_TEXT[int(status[p])].format(it=MAX_ITERATIONS)
         raise ValueError(f"point {p} (x = {points[p].tolist()}): {reason}; "
                          f"{failed.size} points failed")
-    return ShapeFunctions(indptr, indices, values, gradients, lam, iterations, status)
+    return ShapeFunctions(indptr, indices, values, gradients, lam, iterations, status, kept)
 
 
-#: the kernel's metric and retry arguments where there are none (they are not read)
+#: the kernel's metric, retry and compact-index arguments where there are none (not read)
 _NO_METRIC = np.zeros((1, 3, 3))
 _NO_RETRY = np.zeros((1, 3))
+_NO_INDICES = np.zeros(1, dtype=np.intc)
+
+
+def _capacity(capacity, m):
+    capacity = np.asarray(capacity)
+    if capacity.shape != (m,) or not np.issubdtype(capacity.dtype, np.integer):
+        raise ValueError(f"capacity must be an integer array of shape ({m},), got "
+                         f"{capacity.dtype} {capacity.shape}")
+    if len(capacity) and capacity.min() < 0:
+        raise ValueError(f"capacity must be >= 0, got {capacity.min()}")
+    if capacity.sum(dtype=np.int64) >= np.iinfo(np.intc).max:
+        raise ValueError("capacity: more slots in all than a 32-bit index can hold")
+    return capacity
+
+
+def _compact_outputs(out, nout):
+    """The first ``nout`` entries of ``out = (values, gradients, indices)`` if they are
+    C-contiguous arrays (float64, float64 (., 3), np.intc) at least that long, else new ones."""
+    if out is not None and len(out) == 3:
+        values, gradients, indices = out
+        if (len(values) >= nout and gradients.shape[1:] == (3,) and len(gradients) >= nout
+                and len(indices) >= nout and values.dtype == gradients.dtype == np.float64
+                and indices.dtype == np.intc and values.flags.c_contiguous
+                and gradients.flags.c_contiguous and indices.flags.c_contiguous):
+            return values[:nout], gradients[:nout], indices[:nout]
+    return np.empty(nout), np.empty((nout, 3)), np.empty(nout, dtype=np.intc)
 
 
 def _metric(metric, m):

@@ -7,10 +7,10 @@ order, found through a cell list of the nodes by two OpenMP passes of ``fortran/
 material point by more than the skin allows since the last build: a node that was farther than ``support + skin`` can
 have come within ``support`` only if ``|u_a - u_p| > skin``, and
 ``|u_a - u_p| <= max_a |u_a - u_mean| + |u_p - u_mean|`` for any common translation ``u_mean``
-(the mean nodal displacement, so that a body in flight does not trigger rebuilds). Only when
+(the mean nodal displacement, so that a body in flight does not trigger rebuilds). Only where
 that bound exceeds what is left of a point's skin (its support radius may grow), and so does
-a local one (the displacements of the nodes near each point only, ``local_displacement_bound``),
-are the lists checked exactly: ``fortran/neighbours.f90`` counts, through a cell list of the nodes, the nodes
+a local one (the displacements of the nodes near each point only, ``local_displacement_bound``;
+both in one kernel, ``displacement_exceeds``), are the lists checked exactly: ``fortran/neighbours.f90`` counts, through a cell list of the nodes, the nodes
 within ``support (1 + skin/2)`` of each point that are missing from its list. If none is, the
 lists are complete within that radius and the bound starts again from the current positions;
 otherwise they are rebuilt. The global bound (the fastest node counts against every point) fails
@@ -158,20 +158,54 @@ def local_displacement_bound(x_targets: np.ndarray, u_targets: np.ndarray, x: np
     m = len(x)
     if m == 0 or len(x_targets) == 0:
         return np.zeros(m)
-    low = x_targets.min(axis=0)
-    extent = x_targets.max(axis=0) - low
-    cell = float(reach)
-    limit = max(2 * len(x_targets), 4096)
-    while np.prod(np.floor(extent / cell) + 3) > limit:
-        cell *= 2.0
-    dims = (np.floor(extent / cell) + 3).astype(np.intc)  # one empty cell of padding each side
-    ncell = int(np.prod(dims.astype(np.int64)))
-    lo, hi = np.empty((ncell, 3)), np.empty((ncell, 3))
+    low, cell, dims, lo, hi = _bound_grid(x_targets.min(axis=0), x_targets.max(axis=0), reach,
+                                          len(x_targets))
     bound = np.empty(m)
     _kernels.displacement_bound(np.ascontiguousarray(x_targets).T, np.ascontiguousarray(u_targets).T,
                                 np.ascontiguousarray(x).T, np.ascontiguousarray(u).T, low, cell,
                                 dims, lo.T, hi.T, bound)
     return bound
+
+
+def _bound_grid(low, high, reach: float, n: int):
+    """The cells of :func:`local_displacement_bound` over the box [low, high] of n targets:
+    ``low``, the side (``reach``, doubled while the grid would exceed ``max(2 n, 4096)``
+    cells), the dims (one empty cell of padding each side) and the boxes' work arrays."""
+    extent = high - low
+    cell = float(reach)
+    limit = max(2 * n, 4096)
+    while np.prod(np.floor(extent / cell) + 3) > limit:
+        cell *= 2.0
+    dims = (np.floor(extent / cell) + 3).astype(np.intc)  # one empty cell of padding each side
+    ncell = int(np.prod(dims.astype(np.int64)))
+    return low, cell, dims, np.empty((ncell, 3)), np.empty((ncell, 3))
+
+
+def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: float, slack,
+                         targets=None, points=None) -> int:
+    """How many ``points`` (M,) bool (default all) of ``x (M, 3)`` some target (``targets``
+    (N,) bool of ``x_targets (N, 3)``, default all) now within ``reach`` [m] may have moved
+    towards by more than ``slack`` (float, or (M,)) since the references (``x_reference``,
+    ``x_targets_reference``): the displacements are taken from the positions, and each point's
+    bound is the smaller of the global one (the targets' largest displacement from their mean,
+    plus the point's) and :func:`local_displacement_bound`'s (``fortran/neighbours.f90``,
+    displacement_exceeds: the same cells and boxes, nothing per point stored). 0 means that no
+    pair closer than ``reach`` now was farther than ``reach + slack`` at the references."""
+    n, m = len(x_targets), len(x)
+    targets = np.ones(n, dtype=np.intc) if targets is None else targets.astype(np.intc)
+    points = np.ones(m, dtype=np.intc) if points is None else points.astype(np.intc)
+    if not (m and targets.any() and points.any()):
+        return 0
+    near = targets.astype(bool)[:, None]
+    low, cell, dims, lo, hi = _bound_grid(x_targets.min(axis=0, where=near, initial=np.inf),
+                                          x_targets.max(axis=0, where=near, initial=-np.inf),
+                                          reach, n)
+    slack = np.ascontiguousarray(np.atleast_1d(np.asarray(slack, dtype=np.float64)))
+    exceeded = np.zeros(1, dtype=np.intc)
+    _kernels.displacement_exceeds(x_targets.T, x_targets_reference.T, targets, x.T,
+                                  x_reference.T, points, slack, low, cell, dims, lo.T, hi.T,
+                                  exceeded)
+    return int(exceeded[0])
 
 
 #: Side of the cells as a fraction of the typical (median) search radius. On the cap (a shell a
@@ -199,6 +233,11 @@ class NodalNeighbourhoods:
         self.builds = 0
         self.checks = 0
         self._x_nodes = self._x_points = self._radius = None
+
+    def release(self) -> None:
+        """Let the lists go; the next :meth:`update` builds them again."""
+        self.indptr = self.indices = self._transposed = self._visit = None
+        self._x_nodes = self._x_points = self._radius = self._unchecked = None
 
     def _transposed_lists(self):
         if self._transposed is None:
@@ -238,22 +277,15 @@ class NodalNeighbourhoods:
                 or bool(np.any(self._unchecked & ~skip)))
 
     def _within_bound(self, x_nodes, x_points, support_radius, skip) -> bool:
-        """Whether no node can have entered a support since the reference: first by the global
-        bound (the fastest node against every point), then, where that fails, by the local one
-        (:func:`local_displacement_bound`, the nodes near each point)."""
-        u_nodes = x_nodes - self._x_nodes
-        u_points = x_points - self._x_points
-        u_mean = u_nodes.mean(axis=0)
-        node_move = np.sqrt(np.max(np.sum((u_nodes - u_mean) ** 2, axis=1)))
-        point_move = np.sqrt(np.sum((u_points - u_mean) ** 2, axis=1))
+        """Whether no node can have entered a support since the reference, by the smaller at
+        each point of the global bound (the fastest node against the point) and the local one
+        (the nodes near it): :func:`displacement_exceeds`."""
+        needed = ~skip
         # what is left of each point's skin once the growth of its own support radius is paid for
         slack = self._radius - support_radius
-        if not np.any((node_move + point_move > slack) & ~skip):
-            return True
-        needed = ~skip
-        bound = local_displacement_bound(x_nodes, u_nodes, x_points[needed], u_points[needed],
-                                         float(support_radius[needed].max()))
-        return not np.any(bound > slack[needed])
+        reach = float(support_radius.max(where=needed, initial=0.0))
+        return displacement_exceeds(x_nodes, self._x_nodes, x_points, self._x_points, reach,
+                                    slack, points=needed) == 0
 
     def _complete(self, x_nodes, x_points, radius, skip) -> bool:
         """Whether every node within ``radius`` of each point not skipped is in its list."""

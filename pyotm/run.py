@@ -376,6 +376,8 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         for observer in started:
             observer.close()
     totals = accounting.totals()
+    velocity = _point_velocity(sim) if status == "finished" else None  # the last frame's
+    sim.release_work_arrays()  # the analysis below does not need them beside its temporaries
     if status == "failed":  # the state in memory is the broken one: use the last good one
         _, mp, _, _, _ = load_checkpoint(out / CHECKPOINT)
     else:
@@ -386,7 +388,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         fields = {}
         for observer in observers:
             fields.update(getattr(observer, "final_frame_fields", {}))
-        _write_frame(sim, case, frames, **fields)
+        _write_frame(sim, case, frames, velocity=velocity, **fields)
     summary = _summarise(sim, case, config, out, status, error, totals, entries)
     if status == "failed":
         raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
@@ -436,8 +438,13 @@ def _point_velocity(sim: Simulation) -> np.ndarray:
     return interpolate_to_points(sim.shape, sim.nodes.v)
 
 
-def _write_frame(sim: Simulation, case, frames: FrameWriter, **extra_fields) -> None:
-    fields = material_point_fields(sim.material_points, velocity=_point_velocity(sim))
+def _write_frame(sim: Simulation, case, frames: FrameWriter, velocity=None,
+                 **extra_fields) -> None:
+    """A frame of the current state; ``velocity (M, 3)``: the points' velocities, where the
+    shape functions that interpolate them have been released."""
+    if velocity is None:
+        velocity = _point_velocity(sim)
+    fields = material_point_fields(sim.material_points, velocity=velocity)
     fields.update(extra_fields)
     frames.write(sim.time, sim.material_points, fields, sim.nodes, node_fields(sim.nodes))
 

@@ -33,9 +33,15 @@ SUPPORTS = ("isotropic", "deformed")
 #: where the volumetric stress comes from (:class:`Problem` ``pressure``)
 PRESSURES = ("local", "nodal")
 
-#: spare capacity of the shape-function buffers when the Verlet lists outgrow them (they grow
-#: as a body stretches; a reallocation costs a copy of the lists' size)
+#: spare capacity of the shape-function buffers when the rows outgrow them (they grow as a
+#: body stretches; a reallocation costs a copy of the rows' size); they are made again, smaller,
+#: when the rows need less than 1 / (1 + 2 BUFFER_HEADROOM) of them
 BUFFER_HEADROOM = 0.1
+
+#: slots of a point's row of shape functions beyond the nodes of its last support (compact
+#: rows, ``maxent.shape_functions`` ``capacity``): the support changes by a node or two per
+#: step, and a row that is too short is computed again (docs/maxent.md, "Compact rows")
+CAPACITY_SLACK = 4
 
 #: Newton on log Z (max-ent) starts at each point from the polynomial of this degree in time
 #: through its last multipliers (0: the last multipliers themselves; ``extrapolation_weights``):
@@ -189,6 +195,8 @@ class Simulation:
     # ---------------------------------------------------------------- Algorithm 1
     def step(self, dt: float | None = None) -> float:
         """Advance one time step ``dt`` [s] (default: the stable step); returns the ``dt`` used."""
+        if self.shape is None:  # released after an analysis (release_work_arrays)
+            self._remake_work_arrays()
         dt = self.stable_time_step() if dt is None else float(dt)
         self._dt = dt  # the step that the warm start of the shape functions extrapolates over
         with using_threads(self.threads):
@@ -265,7 +273,9 @@ class Simulation:
             share, rows = share[keep] / share[keep].sum(), rows[keep]
             for p, w in zip(rows, share):
                 support = slice(shape.indptr[p], shape.indptr[p + 1])
-                f[shape.indices[support]] += (w * shape.values[support])[:, None] * load
+                nodes, values = shape.indices[support], shape.values[support]
+                kept = values != 0.0  # compact rows repeat their last node on their zero slots
+                f[nodes[kept]] += (w * values[kept])[:, None] * load
         self.light_loads_spread += len(light)
 
     def update_nodes(self, dt: float) -> None:
@@ -467,13 +477,16 @@ class Simulation:
             if getattr(self, "shape", None) is not None:  # called without the lists' update
                 self._release_shape()
             retry = None if recompute else self._warm_start()
+            capacity = self._row_capacity()
+            slots = len(nb.indices) if capacity is None else int(capacity.sum())
             try:
                 shape = maxent.shape_functions(self.nodes.x, mp.x, mp.spacing, gamma=pb.gamma,
                                                tol0=pb.tol0, neighbours=(nb.indptr, nb.indices),
                                                lam0=mp.lam0, lam_retry=retry, strict=False,
                                                skip=self.discarded,
-                                               out=self._shape_buffers(len(nb.indices)),
-                                               metric=self._support_metric())
+                                               out=self._shape_buffers(slots, capacity is not None),
+                                               metric=self._support_metric(),
+                                               capacity=capacity)
             except ValueError as error:
                 raise SimulationError(f"max-ent shape functions failed: {error}",
                                       step=self.step_count, time=self.time) from error
@@ -488,6 +501,16 @@ class Simulation:
             if np.any(lost & ~self.discarded):
                 self._discard(self.discarded | lost, self._lumped)
             self.shape = shape
+            self._support_size = shape.support_size
+
+    def _row_capacity(self) -> np.ndarray | None:
+        """Slots of each point's row of shape functions: its last support and
+        ``CAPACITY_SLACK`` more, none for a discarded point (it is skipped); None (the rows of
+        the Verlet lists) where no support is known yet (construction, restore)."""
+        last = getattr(self, "_support_size", None)
+        if last is None or len(last) != len(self.material_points):
+            return None
+        return np.where(self.discarded, 0, last + CAPACITY_SLACK).astype(np.intc)
 
     def _warm_start(self) -> np.ndarray | None:
         """Set ``MaterialPoints.lam0`` to the warm start of the next max-ent update and push the
@@ -508,12 +531,9 @@ class Simulation:
         degree = min(WARM_START_DEGREE, len(state.lam_past_times))
         times = (state.time, *state.lam_past_times[:degree])
         weights = extrapolation_weights(times, state.time + self._dt)
-        np.multiply(last, weights[0], out=mp.lam0)
-        for i, weight in enumerate(weights[1:]):
-            mp.lam0 += weight * mp.lam_past[:, i]
-        np.copyto(mp.lam0, last, where=self.discarded[:, None])  # skipped: their lambda stays
-        mp.lam_past[:, 1:] = mp.lam_past[:, :-1]
-        mp.lam_past[:, 0] = last
+        # the discarded points, which the update skips, keep their lambda; the history moves on
+        _kernels.maxent_extrapolate(np.ascontiguousarray(last).T, weights,
+                                    self.discarded.astype(np.intc), mp.lam_past.T, mp.lam0.T)
         state.lam_past_times = (state.time, *state.lam_past_times)[:mp.lam_past.shape[1]]
         return last if degree else None
 
@@ -539,20 +559,25 @@ class Simulation:
         metric[intact] = np.linalg.inv(mp.F[intact]) * mp.stretch_max[intact, None, None]
         return metric
 
-    def _shape_buffers(self, nnz: int) -> tuple[np.ndarray, np.ndarray]:
-        """Arrays ``values (nnz,)`` and ``gradients (nnz, 3)`` for the next shape functions:
-        views of one pair of buffers kept between steps and overwritten in place (nothing reads
-        the previous functions once the update starts: :meth:`_release_shape` took what the
-        update needs of them). When the Verlet lists outgrow them, the old pair is released
-        before a pair ``BUFFER_HEADROOM`` larger is made, so that two never coexist. So
-        ``self.shape`` stays valid until the next update, not beyond: a caller that keeps shape
-        functions across steps copies them.
+    def _shape_buffers(self, nnz: int, compact: bool) -> tuple[np.ndarray, ...]:
+        """Arrays ``values (nnz,)``, ``gradients (nnz, 3)`` and, for compact rows, ``indices
+        (nnz,)`` for the next shape functions: views of one set of buffers kept between steps
+        and overwritten in place (nothing reads the previous functions once the update starts:
+        :meth:`_release_shape` took what the update needs of them). When the rows outgrow them,
+        or need much less (the first compact rows after the Verlet rows of a restore), the old
+        set is released before one ``BUFFER_HEADROOM`` larger than needed is made, so that two
+        never coexist. So ``self.shape`` stays valid until the next update, not beyond: a
+        caller that keeps shape functions across steps copies them.
         """
         buffers = getattr(self, "_buffers", None)
-        if buffers is None or len(buffers[0]) < nnz:
-            self._buffers = buffers = None  # the old pair goes before the new one is made
+        if (buffers is None or len(buffers[0]) < nnz
+                or len(buffers[0]) > (1 + 2 * BUFFER_HEADROOM) * nnz + 1):
+            self._buffers = buffers = None  # the old set goes before the new one is made
             capacity = int(nnz * (1 + BUFFER_HEADROOM)) + 1
-            self._buffers = buffers = (np.empty(capacity), np.empty((capacity, 3)))
+            self._buffers = buffers = (np.empty(capacity), np.empty((capacity, 3)),
+                                       np.empty(capacity, dtype=np.intc))
+        if compact:
+            return buffers[0][:nnz], buffers[1][:nnz], buffers[2][:nnz]
         return buffers[0][:nnz], buffers[1][:nnz]
 
     # ---------------------------------------------------------------- derived quantities
@@ -649,6 +674,27 @@ class Simulation:
             f.name: type(f.default)(state.get(f.name, f.default))
             for f in dataclasses.fields(SolverState)
             if f.name not in ("time", "step")})
+        self.update_neighbourhoods()
+        self.update_shape_functions(recompute=True)
+
+    def release_work_arrays(self) -> None:
+        """Let go of what only a further step reads: the shape functions and their buffers, the
+        nodal and epsilon lists and the assembly slabs (at `paper` most of the memory), so that
+        an end-of-run analysis (fragments, the last frame) does not hold them beside its own
+        temporaries. The state (``nodes``, ``material_points``, ``state``) is untouched; a
+        later :meth:`step` first makes them again as :meth:`restore` does, bitwise the same."""
+        self.shape = None
+        self._buffers = self._metric = self._lam_last = self._lumped = None
+        self._support_size = None
+        self._assembly_work = None
+        self.neighbourhoods.release()
+        lists = getattr(self.problem.erosion, "neighbours", None)
+        if lists is not None:
+            lists.release()
+
+    def _remake_work_arrays(self) -> None:
+        """The work arrays of :meth:`release_work_arrays` again, from the state."""
+        self._assembly_work = assembly.assembly_work(len(self.nodes.x))
         self.update_neighbourhoods()
         self.update_shape_functions(recompute=True)
 

@@ -385,6 +385,16 @@ def test_tip_ball_average_matches_lefm_only_with_the_continuum_constant():
 
 # --- evaluation only where G can reach G_c --------------------------------------------------
 
+def random_cloud_criterion(seed, m):
+    """A generator, m points in a 1-cm cube with masses around 1e-5 kg, the criterion
+    (eps = 1.5 mm) and its level W* = G_c / (C eps)."""
+    rng = np.random.default_rng(seed)
+    x = np.ascontiguousarray(rng.uniform(0.0, 1e-2, (m, 3)))
+    mass = rng.uniform(0.5, 1.5, m) * 1e-5
+    crit = Eigenerosion(G_C, epsilon=1.5e-3)
+    return rng, x, mass, crit, G_C / (crit.C * crit.epsilon)
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1), hot_radius=st.floats(0.0, 5e-3),
        failed_fraction=st.floats(0.0, 0.5))
@@ -395,12 +405,8 @@ def test_the_points_within_reach_fail_exactly_as_the_full_evaluation(seed, hot_r
     ``hot_radius``, where balls reach G_c, below it around; some exactly at it, some one ulp
     below) it fails exactly the points that the evaluation of every point fails, with bitwise
     the same G where it evaluates, and G_c out of reach everywhere else."""
-    rng = np.random.default_rng(seed)
-    m = 400
-    x = np.ascontiguousarray(rng.uniform(0.0, 1e-2, (m, 3)))
-    mass = rng.uniform(0.5, 1.5, m) * 1e-5
-    crit = Eigenerosion(G_C, epsilon=1.5e-3)
-    w_star = G_C / (crit.C * crit.epsilon)
+    rng, x, mass, crit, w_star = random_cloud_criterion(seed, 400)
+    m = len(x)
     w = w_star * rng.uniform(0.5, 0.999, m)
     hot = np.linalg.norm(x - 5e-3, axis=1) < hot_radius
     w[hot] = w_star * rng.uniform(0.9, 1.5, hot.sum())
@@ -418,3 +424,74 @@ def test_the_points_within_reach_fail_exactly_as_the_full_evaluation(seed, hot_r
     assert np.array_equal(g_near[evaluated], g_all[evaluated])
     assert np.all(g_all[~evaluated & ~failed] < G_C) and not g_near[~evaluated].any()
     assert not evaluated[failed].any()
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_a_list_kept_by_the_bound_at_the_needed_points_fails_as_a_fresh_list(seed):
+    """The epsilon-list's bound is taken only at the points within reach (the hot points and
+    their candidates): on a cloud whose far corner (x < 2 mm) jiggles by up to a skin per step,
+    so that rows there go stale while the list is kept, and after five steps the rest by up to
+    half a skin (so that the needed rows go stale too), every step fails exactly the points
+    that a freshly built list fails, with bitwise the same G where it evaluates; and the list
+    was kept at least once while some row, not a needed one, lacked a pair."""
+    rng, x, mass, crit, w_star = random_cloud_criterion(seed, 500)
+    m = len(x)
+    corner = x[:, 0] < 2e-3
+    skin = crit.neighbours.skin
+    rest = [0.0] * 5 + [0.5] * 5  # the jiggle of the other points [skin], step by step
+    stale_kept = 0
+    failed = np.zeros(m, dtype=bool)
+    for step in range(10):
+        w = w_star * rng.uniform(0.5, 0.999, m)
+        hot = np.linalg.norm(x - [7.5e-3, 5e-3, 5e-3], axis=1) < 1.5e-3
+        w[hot] = w_star * rng.uniform(0.9, 1.3, hot.sum())
+        mp = MaterialPoints.undeformed(x, mass / RHO, RHO, 1e-3)
+        mp.mass[:] = mass
+        mp.energy_density[:] = np.where(failed, 0.0, w)
+        mp.failed[:] = failed
+        builds = crit.neighbours.builds
+        newly = crit.update(mp)
+        fresh = Eigenerosion(G_C, epsilon=1.5e-3)
+        g_all = fresh.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed)
+        assert np.array_equal(newly, np.flatnonzero(~failed & (g_all >= G_C)))
+        evaluated = crit.last_evaluated
+        assert np.array_equal(crit.last_energy_release_rate[evaluated], g_all[evaluated])
+        assert np.all(g_all[~evaluated & ~failed] < G_C)
+        if (step and crit.neighbours.builds == builds
+                and not crit.neighbours._complete(x, ~failed, crit.epsilon)):
+            stale_kept += 1
+        failed = failed | np.isin(np.arange(m), newly)
+        x = x.copy()
+        x += rng.uniform(-1.0, 1.0, (m, 3)) * np.where(corner, 1.0, rest[step])[:, None] * skin
+    assert stale_kept > 0
+
+
+def test_the_bound_covers_the_candidates_of_the_hot_points_not_only_them():
+    """A hot point h, a point q within epsilon of it, and a point r that comes from beyond
+    q's list (1.4 eps) to 0.9 eps of q while staying out of h's ball, and out of the 27 cells
+    of side eps around h that the local bound at h looks at (a far static point s anchors the
+    cells): h's row stays complete, q's does not; the bound at q (a candidate of h, so within
+    reach) sees it, and q's G counts r as a fresh list does."""
+    eps = 1.0e-3
+    crit = Eigenerosion(G_C, epsilon=eps)  # skin 0.3 eps
+    w_star = G_C / (crit.C * eps)
+    h, q, s = [0.0, 0.0, 0.0], [0.95 * eps, 0.0, 0.0], [-0.5 * eps, 5 * eps, 5 * eps]
+    x0 = np.array([h, q, [2.35 * eps, 0.0, 0.0], s])
+    x1 = np.array([h, q, [1.85 * eps, 0.0, 0.0], s])  # cells (x): h 1, q 2, r 3
+    assert np.linalg.norm(x1[2] - x1[0]) > eps and np.linalg.norm(x0[2] - x0[1]) > 1.3 * eps
+    states = []
+    for x in (x0, x1):
+        mp = MaterialPoints.undeformed(x, np.full(4, 1e-9), RHO, 1e-3)
+        mp.energy_density[:] = [1.2 * w_star, 0.5 * w_star, 0.1 * w_star, 0.0]
+        states.append(mp)
+    crit.update(states[0])
+    crit.update(states[1])
+    mp = states[1]
+    fresh = Eigenerosion(G_C, epsilon=eps).energy_release_rate(mp.x, mp.mass,
+                                                                mp.energy_density, mp.failed)
+    assert crit.last_evaluated[1]
+    assert crit.last_energy_release_rate[1] == fresh[1]
+    without_r = Eigenerosion(G_C, epsilon=eps).energy_release_rate(
+        mp.x[[0, 1, 3]], mp.mass[[0, 1, 3]], mp.energy_density[[0, 1, 3]], mp.failed[[0, 1, 3]])
+    assert fresh[1] != without_r[1]  # r counts

@@ -229,6 +229,31 @@ def test_a_start_that_fails_is_retried_from_lam_retry(jittered):
         maxent.shape_functions(nodes, points, spacing, lam_retry=np.full_like(far, np.nan))
 
 
+@pytest.mark.parametrize("weights", [[1.0], [2.0, -1.0], [3.0, -3.0, 1.0],
+                                     [4.1, -6.3, 4.2, -1.0]])
+def test_the_warm_start_kernel_is_its_numpy_twin(weights, no_array_copies):
+    """_kernels.maxent_extrapolate (the solver's warm start, one pass per point) against numpy:
+    lam0 = w_0 lam_last + sum_i w_(i+1) lam_past[:, i] in that order, lam_last at the kept
+    points, and the history moved on one place with lam_last first; bitwise."""
+    from pyotm import _kernels
+    rng = np.random.default_rng(3)
+    m = 257
+    last = rng.normal(size=(m, 3))
+    past = rng.normal(size=(m, 3, 3))
+    keep = rng.random(m) < 0.2
+    weights = np.array(weights)
+    twin = np.multiply(last, weights[0])
+    for i, weight in enumerate(weights[1:]):
+        twin += weight * past[:, i]
+    np.copyto(twin, last, where=keep[:, None])
+    twin_past = np.concatenate([last[:, None], past[:, :-1]], axis=1)
+    lam0 = np.full((m, 3), np.nan)
+    with no_array_copies():
+        _kernels.maxent_extrapolate(last.T, weights, keep.astype(np.intc), past.T, lam0.T)
+    assert np.array_equal(lam0, twin)
+    assert np.array_equal(past, twin_past)
+
+
 def test_threads_give_identical_results(jittered):
     nodes, points, spacing, _ = jittered
     one = maxent.shape_functions(nodes, points, spacing, threads=1)
@@ -420,3 +445,66 @@ def test_metric_makes_no_array_copies(jittered, with_metric, no_array_copies):
 def test_bad_metric_raises(metric):
     with pytest.raises(ValueError, match="metric"):
         maxent.shape_functions(NODES, POINTS, H, metric=metric)
+
+
+# --- Compact rows ---------------------------------------------------------------------------
+
+def assert_compact_equals_full(compact, full, capacity):
+    """Row p of ``compact`` holds the nonzero entries of row p of ``full`` (bitwise, same
+    order, same node ids) and then zeros, in ``capacity[p]`` slots (more where the support did
+    not fit); the multipliers, iterations and status are the same."""
+    slots = np.diff(compact.indptr)
+    assert np.array_equal(slots, np.maximum(capacity, compact.support_size))
+    for p in range(len(full.indptr) - 1):
+        row = slice(full.indptr[p], full.indptr[p + 1])
+        kept = full.values[row] != 0
+        c = slice(compact.indptr[p], compact.indptr[p + 1])
+        n = int(kept.sum())
+        assert compact.support_size[p] >= n
+        assert np.array_equal(compact.values[c][:n], full.values[row][kept])
+        assert np.array_equal(compact.gradients[c][:n], full.gradients[row][kept])
+        assert np.array_equal(compact.indices[c][:n], full.indices[row][kept])
+        assert not compact.values[c][n:].any() and not compact.gradients[c][n:].any()
+    for name in ("lam", "iterations", "status"):
+        assert np.array_equal(getattr(compact, name), getattr(full, name)), name
+
+
+@pytest.mark.parametrize("slack", [0, 3, -5, "zero"])
+def test_compact_rows_hold_the_support_of_the_full_rows(jittered, with_metric, slack,
+                                                        no_array_copies):
+    """Rows of ``capacity`` slots (the support size plus a slack; too short ones, and none at
+    all, are lengthened to the support and computed again) give bitwise the functions of the
+    full candidate rows, with and without a metric, a retry and skipped points; no copies."""
+    nodes, points, spacing, _ = jittered
+    metric, wide, _ = with_metric
+    rng = np.random.default_rng(11)
+    skip = rng.random(len(points)) < 0.1
+    lam0 = rng.normal(scale=0.3 / H, size=(len(points), 3))
+    for kwargs in ({}, {"metric": metric, "neighbours": wide},
+                   {"skip": skip, "lam0": lam0, "lam_retry": np.zeros_like(lam0)}):
+        full = maxent.shape_functions(nodes, points, spacing, **kwargs)
+        size = full.support_size
+        capacity = (np.zeros(len(points), dtype=np.intc) if slack == "zero"
+                    else np.maximum(size + slack, 0).astype(np.intc))
+        with no_array_copies():
+            compact = maxent.shape_functions(nodes, points, spacing, capacity=capacity, **kwargs)
+        assert_compact_equals_full(compact, full, capacity)
+        assert np.array_equal(compact.support_size, size)
+        assert len(compact.indices) == compact.indptr[-1] == np.maximum(capacity, size).sum()
+    assert not size[skip].any() and np.all(size[~skip] >= 4)
+
+
+def test_compact_rows_of_skipped_points_can_be_empty_and_buffers_are_reused(jittered):
+    nodes, points, spacing, full = jittered
+    skip = np.zeros(len(points), dtype=bool)
+    skip[::3] = True
+    capacity = np.where(skip, 0, full.support_size + 2).astype(np.intc)
+    n = int(capacity.sum())
+    out = (np.empty(n + 10), np.empty((n + 10, 3)), np.empty(n + 10, dtype=np.intc))
+    compact = maxent.shape_functions(nodes, points, spacing, skip=skip, capacity=capacity, out=out)
+    assert np.shares_memory(compact.values, out[0]) and np.shares_memory(compact.indices, out[2])
+    assert np.all(np.diff(compact.indptr)[skip] == 0) and len(compact.values) == n
+    with pytest.raises(ValueError, match="capacity must be >= 0"):
+        maxent.shape_functions(nodes, points, spacing, capacity=capacity - 3)
+    with pytest.raises(ValueError, match="capacity must be an integer array"):
+        maxent.shape_functions(nodes, points, spacing, capacity=capacity[:-1])

@@ -5,7 +5,8 @@ import pytest
 from scipy.spatial.distance import cdist
 
 from pyotm import _kernels
-from pyotm.neighbours import CellList, NodalNeighbourhoods, local_displacement_bound
+from pyotm.neighbours import (CellList, NodalNeighbourhoods, displacement_exceeds,
+                              local_displacement_bound)
 
 
 def exact_neighbours(x_nodes, x_points, radius):
@@ -104,17 +105,25 @@ def displacement_bound_twin(x_targets, u_targets, x, u, reach):
     return np.sqrt(np.sum(far**2, axis=1))
 
 
+def moving_targets(seed):
+    """300 targets (clustered or spread with the seed) and 200 points, some outside the
+    targets' box, with displacements; the reach of the bounds."""
+    rng = np.random.default_rng(seed)
+    n, m = 300, 200
+    x_targets = rng.random((n, 3)) * [1.0, 1.0, 0.2 + seed]
+    x = rng.random((m, 3)) * 1.4 - 0.2
+    u_targets = rng.normal(scale=0.05, size=(n, 3)) + x_targets @ rng.normal(size=(3, 3)) * 0.1
+    u = rng.normal(scale=0.05, size=(m, 3))
+    return rng, x_targets, u_targets, x, u, 0.12
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_local_displacement_bound_bounds_every_target_within_reach(seed, no_array_copies):
     """b_p >= |u_t - u_p| for every target t within reach of p (brute force over all pairs),
     for clustered and spread targets, points outside the targets' box included; a common
     translation gives b = 0."""
-    rng = np.random.default_rng(seed)
-    n, m, reach = 300, 200, 0.12
-    x_targets = rng.random((n, 3)) * [1.0, 1.0, 0.2 + seed]
-    x = rng.random((m, 3)) * 1.4 - 0.2
-    u_targets = rng.normal(scale=0.05, size=(n, 3)) + x_targets @ rng.normal(size=(3, 3)) * 0.1
-    u = rng.normal(scale=0.05, size=(m, 3))
+    rng, x_targets, u_targets, x, u, reach = moving_targets(seed)
+    n, m = len(x_targets), len(x)
     with no_array_copies():
         bound = local_displacement_bound(x_targets, u_targets, x, u, reach)
     near = cdist(x, x_targets) <= reach
@@ -127,6 +136,33 @@ def test_local_displacement_bound_bounds_every_target_within_reach(seed, no_arra
     shift = np.array([0.3, -0.2, 0.1])
     np.testing.assert_array_equal(local_displacement_bound(x_targets, np.tile(shift, (n, 1)), x,
                                                            np.tile(shift, (m, 1)), reach), 0.0)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_displacement_exceeds_counts_the_points_past_their_slack(seed, no_array_copies):
+    """displacement_exceeds against numpy: the points (of a mask) where the smaller of the
+    global bound (max |u_t - u_mean| + |u_p - u_mean|, over the targets of a mask) and the
+    twin of the local one exceeds the slack; and it is 0 for a common translation."""
+    rng, x_targets, u_targets, x, u, reach = moving_targets(seed)
+    n, m = len(x_targets), len(x)
+    targets, points = rng.random(n) < 0.8, rng.random(m) < 0.7
+    slack = rng.uniform(0.0, 0.3, m)
+    xt0, x0 = x_targets - u_targets, x - u  # the references
+    ut, up = x_targets - xt0, x - x0  # the displacements as the kernel takes them
+    mean = ut[targets].mean(axis=0)
+    glob = np.linalg.norm(ut[targets] - mean, axis=1).max() + np.linalg.norm(up - mean, axis=1)
+    local = displacement_bound_twin(x_targets[targets], ut[targets], x, up, reach)
+    expected = int(np.sum(points & (np.minimum(glob, local) > slack)))
+    assert 0 < expected < points.sum()
+    with no_array_copies():
+        got = displacement_exceeds(x_targets, xt0, x, x0, reach, slack, targets, points)
+    assert got == expected
+    assert displacement_exceeds(x_targets, xt0, x, x0, reach, 0.2, targets, points) == int(
+        np.sum(points & (np.minimum(glob, local) > 0.2)))
+    shift = np.array([0.3, -0.2, 0.1])
+    # (the displacements, taken from positions, equal the shift to round-off)
+    assert displacement_exceeds(x_targets, x_targets - shift, x, x - shift, reach, 1e-12) == 0
+    assert displacement_exceeds(x_targets, xt0, x, x0, reach, slack, np.zeros(n, bool)) == 0
 
 
 def test_a_node_entering_a_support_forces_a_rebuild():

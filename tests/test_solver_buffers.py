@@ -10,6 +10,7 @@ import numpy as np
 
 import reference_erosion as ref
 from pyotm import _kernels
+from pyotm._threads import using_threads
 from pyotm.erosion import discarded_points
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -26,7 +27,7 @@ def run(sim, steps):
 
 def test_reused_buffers_give_the_results_of_fresh_arrays():
     reused, fresh = split_bar(), split_bar()
-    fresh._shape_buffers = lambda nnz: None  # maxent.shape_functions then allocates
+    fresh._shape_buffers = lambda nnz, compact: None  # maxent.shape_functions allocates
     buffers = []
     for _ in range(30):
         reused.step()
@@ -45,28 +46,33 @@ def test_reused_buffers_give_the_results_of_fresh_arrays():
 
 
 def test_buffers_grow_once_with_headroom_and_the_old_pair_is_released():
-    """Lists that outgrow the buffers get a pair BUFFER_HEADROOM larger; the old pair is gone
-    (``_release_shape``, at the lists' update, let go of the functions that viewed it)."""
+    """Rows that outgrow the buffers get a set BUFFER_HEADROOM larger; the old set is gone
+    (``_release_shape``, at the lists' update, let go of the functions that viewed it); rows a
+    little smaller use the same set, rows much smaller (compact rows after the Verlet rows of
+    the construction) a smaller one."""
     import gc
     import weakref
 
     from pyotm.solver import BUFFER_HEADROOM
 
     sim = split_bar()
-    values, gradients = sim._buffers
-    nnz = len(sim.shape.values)
+    values, gradients, _ = sim._buffers
+    nnz = len(sim.shape.values)  # the Verlet rows of the construction
     assert len(values) == int(nnz * (1 + BUFFER_HEADROOM)) + 1
     old = weakref.ref(values)
     del values, gradients
     larger = len(sim._buffers[0]) + 1  # than the capacity
     sim._release_shape()
-    v, g = sim._shape_buffers(larger)
+    v, g = sim._shape_buffers(larger, False)
     gc.collect()
     assert old() is None and sim.shape is None
     assert v.shape == (larger,) and g.shape == (larger, 3)
     assert len(sim._buffers[0]) == int(larger * (1 + BUFFER_HEADROOM)) + 1
     assert np.shares_memory(v, sim._buffers[0]) and np.shares_memory(g, sim._buffers[1])
-    assert sim._shape_buffers(nnz)[0].base is sim._buffers[0]  # smaller lists: the same pair
+    assert sim._shape_buffers(larger - 10, False)[0].base is sim._buffers[0]  # the same set
+    v, g, i = sim._shape_buffers(nnz // 2, True)
+    assert len(sim._buffers[0]) == int(nnz // 2 * (1 + BUFFER_HEADROOM)) + 1
+    assert i.dtype == np.intc and i.shape == (nnz // 2,) and np.shares_memory(i, sim._buffers[2])
 
 
 def test_discarded_kinetic_energy_is_the_lumped_nodal_energy(no_array_copies):
@@ -102,6 +108,10 @@ def test_supports_and_unconnected_points_equal_their_definitions(no_array_copies
     failed = sim.material_points.failed
     assert np.array_equal(discarded, ref.discarded_points(indptr, indices, failed))
     assert np.any(discarded) and np.any(failed & ~discarded)
+    for threads in (1, 2, 3):  # the live nodes are scattered by all threads (atomic writes)
+        with using_threads(threads):
+            assert np.array_equal(discarded_points(shape.indptr, shape.indices, failed,
+                                                   values=shape.values), discarded)
 
 
 def test_a_rebuild_of_the_lists_does_not_hold_the_old_ones(monkeypatch):

@@ -67,14 +67,34 @@ def test_a_checkpoint_holds_the_three_objects_and_nothing_else(eroding, tmp_path
     assert (t, step) == (sim.time, sim.step_count) and state == extra
 
 
-def test_restored_simulation_steps_bitwise_as_the_original(eroding, tmp_path):
-    original = eroding
+def restored_copy(original, tmp_path):
+    """A new tiny cap restored from a checkpoint of ``original``."""
     path = save_checkpoint(tmp_path / "c.npz", nodes=original.nodes,
                            material_points=original.material_points, time=original.time,
                            step=original.step_count, extra=original.solver_state())
     restored = tiny_cap()
     restored.restore(*load_checkpoint(path))
-    continue_both(original, restored)
+    return restored
+
+
+def test_restored_simulation_steps_bitwise_as_the_original(eroding, tmp_path):
+    continue_both(eroding, restored_copy(eroding, tmp_path))
+
+
+def test_released_work_arrays_are_remade_and_the_run_goes_on_bitwise(eroding, tmp_path):
+    """release_work_arrays (before the end-of-run analysis) drops the shape functions, their
+    buffers, both neighbour lists and the assembly slabs; a step after it makes them again, and
+    the run goes on bitwise as one that never released them."""
+    original = eroding
+    released = restored_copy(original, tmp_path)
+    released.step()
+    original.step()
+    released.release_work_arrays()
+    eps = released.problem.erosion.neighbours
+    assert released.shape is None and released._buffers is None
+    assert released._assembly_work is None
+    assert released.neighbourhoods.indices is None and eps.indices is None
+    continue_both(original, released)
 
 
 def test_a_version_1_checkpoint_is_read_into_the_dataclasses(tmp_path, monkeypatch):
