@@ -39,9 +39,10 @@ PRESSURES = ("local", "nodal")
 BUFFER_HEADROOM = 0.1
 
 #: slots of a point's row of shape functions beyond the nodes of its last support (compact
-#: rows, ``maxent.shape_functions`` ``capacity``): the support changes by a node or two per
-#: step, and a row that is too short is computed again (docs/maxent.md, "Compact rows")
-CAPACITY_SLACK = 4
+#: rows, ``maxent.shape_functions`` ``capacity``): a support grows by up to 5 nodes a step
+#: while the drive deforms the shell, and a row that is too short costs the whole update again
+#: (docs/maxent.md, "Compact rows")
+CAPACITY_SLACK = 8
 
 #: Newton on log Z (max-ent) starts at each point from the polynomial of this degree in time
 #: through its last multipliers (0: the last multipliers themselves; ``extrapolation_weights``):
@@ -562,22 +563,24 @@ class Simulation:
     def _shape_buffers(self, nnz: int, compact: bool) -> tuple[np.ndarray, ...]:
         """Arrays ``values (nnz,)``, ``gradients (nnz, 3)`` and, for compact rows, ``indices
         (nnz,)`` for the next shape functions: views of one set of buffers kept between steps
-        and overwritten in place (nothing reads the previous functions once the update starts:
-        :meth:`_release_shape` took what the update needs of them). When the rows outgrow them,
-        or need much less (the first compact rows after the Verlet rows of a restore), the old
-        set is released before one ``BUFFER_HEADROOM`` larger than needed is made, so that two
-        never coexist. So ``self.shape`` stays valid until the next update, not beyond: a
+        (for compact rows the whole set, whose first entries the rows take) and overwritten in
+        place (nothing reads the previous functions once the update starts:
+        :meth:`_release_shape` took what the update needs of them). When the rows come within
+        half the headroom of them, or need much less (the first compact rows after the Verlet
+        rows of a restore), the old set is released before one ``BUFFER_HEADROOM`` larger than
+        needed is made, so that two never coexist. So ``self.shape`` stays valid until the next update, not beyond: a
         caller that keeps shape functions across steps copies them.
         """
         buffers = getattr(self, "_buffers", None)
-        if (buffers is None or len(buffers[0]) < nnz
-                or len(buffers[0]) > (1 + 2 * BUFFER_HEADROOM) * nnz + 1):
+        if (buffers is None or len(buffers[0]) < nnz * (1 + 0.5 * BUFFER_HEADROOM)
+                or len(buffers[0]) > (1 + 2 * BUFFER_HEADROOM) * nnz + 1
+                or (compact and buffers[2] is None)):
             self._buffers = buffers = None  # the old set goes before the new one is made
             capacity = int(nnz * (1 + BUFFER_HEADROOM)) + 1
             self._buffers = buffers = (np.empty(capacity), np.empty((capacity, 3)),
-                                       np.empty(capacity, dtype=np.intc))
-        if compact:
-            return buffers[0][:nnz], buffers[1][:nnz], buffers[2][:nnz]
+                                       np.empty(capacity, dtype=np.intc) if compact else None)
+        if compact:  # the whole set: rows lengthened within the call still fit in its headroom
+            return buffers
         return buffers[0][:nnz], buffers[1][:nnz]
 
     # ---------------------------------------------------------------- derived quantities
@@ -674,6 +677,7 @@ class Simulation:
             f.name: type(f.default)(state.get(f.name, f.default))
             for f in dataclasses.fields(SolverState)
             if f.name not in ("time", "step")})
+        self._support_size = None  # the construction's supports are not the restored state's
         self.update_neighbourhoods()
         self.update_shape_functions(recompute=True)
 

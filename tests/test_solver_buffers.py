@@ -70,9 +70,14 @@ def test_buffers_grow_once_with_headroom_and_the_old_pair_is_released():
     assert len(sim._buffers[0]) == int(larger * (1 + BUFFER_HEADROOM)) + 1
     assert np.shares_memory(v, sim._buffers[0]) and np.shares_memory(g, sim._buffers[1])
     assert sim._shape_buffers(larger - 10, False)[0].base is sim._buffers[0]  # the same set
-    v, g, i = sim._shape_buffers(nnz // 2, True)
-    assert len(sim._buffers[0]) == int(nnz // 2 * (1 + BUFFER_HEADROOM)) + 1
-    assert i.dtype == np.intc and i.shape == (nnz // 2,) and np.shares_memory(i, sim._buffers[2])
+    assert sim._buffers[2] is None  # no ids for the Verlet rows
+    within = int(len(sim._buffers[0]) / (1 + 0.5 * BUFFER_HEADROOM)) + 1  # half the headroom
+    sim._shape_buffers(within, False)
+    assert len(sim._buffers[0]) == int(within * (1 + BUFFER_HEADROOM)) + 1
+    v, g, i = sim._shape_buffers(nnz // 2, True)  # compact rows: the whole (smaller) set
+    assert len(v) == int(nnz // 2 * (1 + BUFFER_HEADROOM)) + 1
+    assert all(a is b for a, b in zip((v, g, i), sim._buffers))
+    assert i.dtype == np.intc and g.shape == (len(v), 3)
 
 
 def test_discarded_kinetic_energy_is_the_lumped_nodal_energy(no_array_copies):
