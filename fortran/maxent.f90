@@ -82,7 +82,7 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
     end do
     kept_count(p) = kept
     if (use_compact /= 0) then
-      if (kept > out_ptr(p + 1) - out_ptr(p)) then  ! the row is too short: say so, touch nothing
+      if (kept > out_ptr(p + 1) - out_ptr(p)) then  ! too short: say so, zero it, keep lam
         status(p) = 5
         call zero_row(p, 0)
         cycle

@@ -141,6 +141,7 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         raise ValueError(f"tol0 must lie in (0, 1), got {tol0!r}")
     h = _spacing(spacing, m)
     lam = np.zeros((m, 3)) if lam0 is None else _lam0(lam0, m)
+    capacity = None if capacity is None else _capacity(capacity, m)
     retry = _NO_RETRY if lam_retry is None else _multipliers(lam_retry, m, "lam_retry")
     with using_threads(threads):
         if neighbours is None:
@@ -154,13 +155,11 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         kept = np.zeros(m, dtype=np.intc)
         active = np.ones(m, dtype=np.intc) if skip is None else _skip_mask(skip, m)
         transform = _NO_METRIC if metric is None else _metric(metric, m)
-        start = lam.copy() if capacity is not None else None
         while True:
             if capacity is None:
                 out_ptr, out_indices = indptr, _NO_INDICES
                 values, gradients = _outputs(out, len(indices))
             else:
-                capacity = _capacity(capacity, m)
                 out_ptr = np.zeros(m + 1, dtype=np.intc)
                 np.cumsum(capacity, out=out_ptr[1:])
                 values, gradients, out_indices = _compact_outputs(out, max(int(out_ptr[-1]), 1))
@@ -174,7 +173,7 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
             if not short.any():
                 break
             capacity = np.where(short, kept, capacity)  # the same call with longer rows
-            np.copyto(lam, start)
+            lam = np.zeros((m, 3)) if lam0 is None else _lam0(lam0, m)
         if capacity is not None:  # the kernel had at least one slot; the rows have out_ptr[-1]
             nout = int(out_ptr[-1])
             indptr, indices = out_ptr, out_indices[:nout]
