@@ -52,25 +52,16 @@ subroutine unconnected_failed_points(m, n, nnz, nv, indptr, indices, values, has
   integer, intent(inout) :: live(n), unconnected(m)
   integer :: p, k
 
-  !$omp parallel do schedule(static)
-  do k = 1, n
-    live(k) = 0
-  end do
-  !$omp end parallel do
-  ! every thread writes the same value, 1, and each write is atomic: no race, and live is the
-  ! same set whatever the number of threads
-  !$omp parallel do schedule(static) private(k)
-  do p = 1, m
+  live = 0
+  do p = 1, m  ! serial: threads would race on live (benignly, but a race all the same)
     if (failed(p) /= 0) cycle
     do k = indptr(p) + 1, indptr(p + 1)
       if (has_values /= 0) then
         if (values(k) == 0d0) cycle
       end if
-      !$omp atomic write
       live(indices(k) + 1) = 1
     end do
   end do
-  !$omp end parallel do
   !$omp parallel do schedule(static) private(k)
   do p = 1, m
     unconnected(p) = 0

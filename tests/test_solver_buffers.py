@@ -113,7 +113,7 @@ def test_supports_and_unconnected_points_equal_their_definitions(no_array_copies
     failed = sim.material_points.failed
     assert np.array_equal(discarded, ref.discarded_points(indptr, indices, failed))
     assert np.any(discarded) and np.any(failed & ~discarded)
-    for threads in (1, 2, 3):  # the live nodes are scattered by all threads (atomic writes)
+    for threads in (1, 2, 3):  # the same set whatever the threads
         with using_threads(threads):
             assert np.array_equal(discarded_points(shape.indptr, shape.indices, failed,
                                                    values=shape.values), discarded)
