@@ -9,16 +9,11 @@ slack, and the mean absolute change; then the slots, support nodes and Verlet ca
 live point.
 """
 
-import argparse
-from pathlib import Path
-
 import numpy as np
+from restored_cap import restored_cap, restored_cap_arguments
 
-from pyotm import config as configuration
 from pyotm import maxent
-from pyotm.cases.cap import problem as cap_problem
-from pyotm.output.checkpoint import load_checkpoint
-from pyotm.solver import CAPACITY_SLACK, Simulation
+from pyotm.solver import CAPACITY_SLACK
 
 
 class _CountingKernels:
@@ -39,15 +34,8 @@ class _CountingKernels:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dir", required=True, help="a cap run directory with a checkpoint")
-    parser.add_argument("--steps", type=int, default=4)
-    parser.add_argument("--threads", type=int, default=None)
-    args = parser.parse_args()
-    out = Path(args.dir)
-    config = configuration.validate(configuration.load_toml(out / "config.toml"))
-    sim = Simulation(cap_problem.build(config).problem, threads=args.threads)
-    sim.restore(*load_checkpoint(out / "checkpoint.npz"))
+    args = restored_cap_arguments(__doc__, steps=4)
+    sim = restored_cap(args.dir, args.threads)
     counting = _CountingKernels(maxent._kernels)
     maxent._kernels = counting
     last = sim.shape.support_size.copy()

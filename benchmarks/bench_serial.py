@@ -8,19 +8,16 @@ thread. Run it at 1 and 2 threads to see what each phase and each kernel gains.
 Prints one JSON line: the wall, per phase [wall, inside kernels] and the kernels' totals [s].
 """
 
-import argparse
 import collections
 import json
 import time
 from contextlib import contextmanager
-from pathlib import Path
 
 import pyotm._kernels as kernels
+from restored_cap import restored_cap, restored_cap_arguments
+
 from pyotm import assembly, erosion, maxent, neighbours, solver
-from pyotm import config as configuration
-from pyotm.cases.cap import problem as cap_problem
 from pyotm.material import steel
-from pyotm.output.checkpoint import load_checkpoint
 
 
 class _TimedKernels:
@@ -41,18 +38,11 @@ class _TimedKernels:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--dir", required=True, help="a cap run directory with a checkpoint")
-    parser.add_argument("--steps", type=int, default=10)
-    parser.add_argument("--threads", type=int, default=None)
-    args = parser.parse_args()
+    args = restored_cap_arguments(__doc__, steps=10)
     proxy = _TimedKernels()
     for module in (solver, maxent, assembly, neighbours, erosion, steel):
         module._kernels = proxy
-    out = Path(args.dir)
-    config = configuration.validate(configuration.load_toml(out / "config.toml"))
-    sim = solver.Simulation(cap_problem.build(config).problem, threads=args.threads)
-    sim.restore(*load_checkpoint(out / "checkpoint.npz"))
+    sim = restored_cap(args.dir, args.threads)
     for _ in range(4):
         sim.step()
     sim.timings.clear()
