@@ -63,8 +63,10 @@ def main() -> None:
         sim.step()
     print(json.dumps({
         "threads": args.threads, "wall_s": round(time.perf_counter() - start, 3),
-        "phases_wall_inside_s": {k: [round(v, 3), round(inside[k], 3)] for k, v in sim.timings.items()},
-        "kernels_s": {k: round(v, 3) for k, v in sorted(proxy.seconds.items(), key=lambda kv: -kv[1])},
+        "phases_wall_inside_s": {k: [round(v, 3), round(inside[k], 3)]
+                                 for k, v in sim.timings.items()},
+        "kernels_s": {k: round(v, 3)
+                      for k, v in sorted(proxy.seconds.items(), key=lambda kv: -kv[1])},
     }))
 
 

@@ -10,9 +10,9 @@ have come within ``support`` only if ``|u_a - u_p| > skin``, and
 (the mean nodal displacement, so that a body in flight does not trigger rebuilds). Only where
 that bound exceeds what is left of a point's skin (its support radius may grow), and so does
 a local one (the displacements of the nodes near each point only, ``local_displacement_bound``;
-both in one kernel, ``displacement_exceeds``), are the lists checked exactly: ``fortran/neighbours.f90`` counts, through a cell list of the nodes, the nodes
-within ``support (1 + skin/2)`` of each point that are missing from its list. If none is, the
-lists are complete within that radius and the bound starts again from the current positions;
+both in one kernel, ``displacement_exceeds``), are the lists checked exactly:
+``fortran/neighbours.f90`` counts, through a cell list of the nodes, the nodes within
+``support (1 + skin/2)`` of each point that are missing from its list. If none is, the lists are complete within that radius and the bound starts again from the current positions;
 otherwise they are rebuilt. The global bound (the fastest node counts against every point) fails
 at almost every step once fragments fly apart; the local one only where nodes move past a point
 faster than its skin allows. The exact check, a small fraction of the cost of a rebuild

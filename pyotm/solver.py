@@ -157,6 +157,7 @@ class Simulation:
         mp.stretch_max[...] = np.sqrt(stretch_squared[:, -1])
         self._force_external_previous = np.zeros_like(self.nodes.x)
         self._assembly_work = assembly.assembly_work(len(self.nodes.x))
+        self._support_size = None  # no support known yet: the first rows are the Verlet lists'
         self.update_neighbourhoods()
         self.update_shape_functions(recompute=True)
         with using_threads(threads):
@@ -508,10 +509,9 @@ class Simulation:
         """Slots of each point's row of shape functions: its last support and
         ``CAPACITY_SLACK`` more, none for a discarded point (it is skipped); None (the rows of
         the Verlet lists) where no support is known yet (construction, restore)."""
-        last = getattr(self, "_support_size", None)
-        if last is None or len(last) != len(self.material_points):
+        if self._support_size is None:
             return None
-        return np.where(self.discarded, 0, last + CAPACITY_SLACK).astype(np.intc)
+        return np.where(self.discarded, 0, self._support_size + CAPACITY_SLACK).astype(np.intc)
 
     def _warm_start(self) -> np.ndarray | None:
         """Set ``MaterialPoints.lam0`` to the warm start of the next max-ent update and push the
@@ -568,8 +568,8 @@ class Simulation:
         :meth:`_release_shape` took what the update needs of them). When the rows come within
         half the headroom of them, or need much less (the first compact rows after the Verlet
         rows of a restore), the old set is released before one ``BUFFER_HEADROOM`` larger than
-        needed is made, so that two never coexist. So ``self.shape`` stays valid until the next update, not beyond: a
-        caller that keeps shape functions across steps copies them.
+        needed is made, so that two never coexist. So ``self.shape`` stays valid until the next
+        update, not beyond: a caller that keeps shape functions across steps copies them.
         """
         buffers = getattr(self, "_buffers", None)
         if (buffers is None or len(buffers[0]) < nnz * (1 + 0.5 * BUFFER_HEADROOM)
