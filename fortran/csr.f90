@@ -38,18 +38,14 @@ subroutine nonzero_entries(m, nnz, indptr, indices, values, out_ptr, out_indices
   !$omp end parallel do
 end subroutine nonzero_entries
 
-! live(a) = 1 if node a lies in the list of an intact point (failed(p) == 0), else 0;
-! unconnected(p) = 1 if p has failed and no node of its list is live, else 0. With
-! has_values /= 0 only the entries whose value is not 0 count (values(nv), nv = nnz: the max-ent
-! supports of the shape-function CSR, without the Verlet list's extra candidates); otherwise
-! every entry counts and values is not read (nv = 1 will do).
-subroutine unconnected_failed_points(m, n, nnz, nv, indptr, indices, values, has_values, failed, &
-                                     live, unconnected)
+! live(a) = 1 where node a (0-based indices) has a non-zero entry (any entry where has_values
+! is 0) in the row of an intact point (failed(p) == 0), else 0.
+subroutine live_nodes(m, n, nnz, nv, indptr, indices, values, has_values, failed, live)
   implicit none
   integer, intent(in) :: m, n, nnz, nv, has_values
   integer, intent(in) :: indptr(m + 1), indices(nnz), failed(m)
   real(8), intent(in) :: values(nv)
-  integer, intent(inout) :: live(n), unconnected(m)
+  integer, intent(inout) :: live(n)
   integer :: p, k
 
   live = 0
@@ -62,6 +58,26 @@ subroutine unconnected_failed_points(m, n, nnz, nv, indptr, indices, values, has
       live(indices(k) + 1) = 1
     end do
   end do
+end subroutine live_nodes
+
+! live(a) = 1 if node a lies in the list of an intact point (failed(p) == 0), else 0;
+! unconnected(p) = 1 if p has failed and no node of its list is live, else 0. With
+! has_values /= 0 only the entries whose value is not 0 count (values(nv), nv = nnz: the max-ent
+! supports of the shape-function CSR, without the Verlet list's extra candidates); otherwise
+! every entry counts and values is not read (nv = 1 will do).
+subroutine unconnected_failed_points(m, n, nnz, nv, indptr, indices, values, has_values, failed, &
+                                     live_given, live, unconnected)
+  implicit none
+  integer, intent(in) :: m, n, nnz, nv, has_values, live_given
+  integer, intent(in) :: indptr(m + 1), indices(nnz), failed(m)
+  real(8), intent(in) :: values(nv)
+  integer, intent(inout) :: live(n), unconnected(m)
+  integer :: p, k
+
+  ! live_given /= 0: live holds the live nodes already (those of every rank of a distributed
+  ! run, live_nodes on each and summed); otherwise they are found here from these rows
+  if (live_given == 0) call live_nodes(m, n, nnz, nv, indptr, indices, values, has_values, &
+                                       failed, live)
   !$omp parallel do schedule(static) private(k)
   do p = 1, m
     unconnected(p) = 0

@@ -142,7 +142,7 @@ def _check_resume_options(args) -> None:
                             f"{', '.join(_RESUME_OPTIONS)} and --quiet")
 
 
-def run_from_args(args) -> dict:
+def run_from_args(args, ranks=None) -> dict:
     from .cases import get_case
     from .run import run_case
 
@@ -151,14 +151,15 @@ def run_from_args(args) -> dict:
         given = _option_values(args)
         try:
             return run_case(None, None, args.resume, resume=True, progress=not args.quiet,
-                            resume_overrides={key: value for (_, key), value in given.items()})
+                            resume_overrides={key: value for (_, key), value in given.items()},
+                            ranks=ranks)
         except configuration.ParameterError as error:
             raise _as_option(error, given) from None
     definition = get_case(args.case)
     c = config_from_args(args, definition.name)
     return run_case(c, definition.build, args.out or default_out(definition.name),
                     overwrite=args.overwrite, progress=not args.quiet,
-                    estimate_size=definition.estimate_size)
+                    estimate_size=definition.estimate_size, ranks=ranks)
 
 
 def list_cases() -> str:
@@ -203,50 +204,60 @@ def _in_main_thread() -> bool:
 
 
 def _main(args) -> int:
+    from .launch import launched_ranks
     from .output.rundir import output_error
     from .run import Interrupted
 
     out = None
+    size, rank = launched_ranks()  # under mpiexec only rank 0 speaks; every rank exits alike
+    speak = rank == 0
     try:
         if args.command == "cases":
-            print(list_cases(), end="")
+            if speak:
+                print(list_cases(), end="")
             return 0
+        ranks = None
         if args.command == "run":
-            from .launch import launched_ranks, one_rank_message
-            size, rank = launched_ranks()
-            if size > 1:  # every rank would run the whole problem into the same directory
-                if rank == 0:
-                    print(f"pyotm: error: {one_rank_message(size)}", file=sys.stderr)
-                return 2
+            from .distributed import Ranks
+            ranks = Ranks.of_launch()
             out = args.resume or args.out or (default_out(args.case) if args.case else None)
         else:
             out = args.run_dir
         if args.command == "report":
+            if size > 1:
+                raise UserError("pyotm report runs on one process: start it without mpiexec")
             from .report import make_report
             print(make_report(args.run_dir).read_text(), end="")
             return 0
         if args.case is None and not args.resume:
             raise UserError("name a case (pyotm run cap; pyotm cases lists them) or --resume DIR")
-        summary = run_from_args(args)
+        summary = run_from_args(args, ranks)
     except UserError as error:
-        print(f"pyotm: error: {_one_line(error)}", file=sys.stderr)
+        if speak:
+            print(f"pyotm: error: {_one_line(error)}", file=sys.stderr)
         return 2
     except OSError as error:
-        print(f"pyotm: error: {_one_line(output_error(error))}", file=sys.stderr)
+        if speak:
+            print(f"pyotm: error: {_one_line(output_error(error))}", file=sys.stderr)
         return 2
     except SimulationError as error:
-        print(f"pyotm: the simulation stopped: {_one_line(error)}", file=sys.stderr)
+        if speak:
+            print(f"pyotm: the simulation stopped: {_one_line(error)}", file=sys.stderr)
         return 3
     except Interrupted as stop:
         where = (f" at t = {stop.time * 1e6:.3f} µs (step {stop.step}); checkpoint written"
                  if stop.checkpointed else "; the last checkpoint is kept")
         resume = f"; resume with: pyotm run --resume {out}" if args.command == "run" else ""
-        print(f"pyotm: stopped by {stop.signal_name}{where}{resume}", file=sys.stderr)
+        if speak:
+            print(f"pyotm: stopped by {stop.signal_name}{where}{resume}", file=sys.stderr)
         return 128 + signal.Signals[stop.signal_name].value
     except KeyboardInterrupt:
         resume = f"; resume with: pyotm run --resume {out}" if args.command == "run" else ""
-        print(f"pyotm: interrupted; the last checkpoint is kept{resume}", file=sys.stderr)
+        if speak:
+            print(f"pyotm: interrupted; the last checkpoint is kept{resume}", file=sys.stderr)
         return 130
+    if not speak:  # rank 0 reports the run
+        return 0
     if summary.get("resumed") == "already finished":
         print(f"pyotm: the run in {out} is already finished at t = "
               f"{summary['t_end_s'] * 1e6:.2f} µs: nothing to do (--t-end with a later time "

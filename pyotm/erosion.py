@@ -293,6 +293,10 @@ def within_reach(energy_density, failed, indptr, indices, critical_energy_densit
     return np.flatnonzero(near).astype(np.intc)
 
 
+def _kept(points: np.ndarray, owned) -> np.ndarray:
+    return points if owned is None else points[owned[points]]
+
+
 class Eigenerosion:
     """Eigenerosion criterion, eqs. (3)-(5): points with G_p >= G_c fail.
 
@@ -322,11 +326,13 @@ class Eigenerosion:
                    epsilon=ratio * _positive("spacing", spacing), skin=skin)
 
     def energy_release_rate(self, x, mass, energy_density, failed,
-                            threads: int | None = None, only_within_reach: bool = False
-                            ) -> np.ndarray:
+                            threads: int | None = None, only_within_reach: bool = False,
+                            owned=None) -> np.ndarray:
         """G (M,) [J/m^2] of eq. (3) at positions ``x``, via the reusable neighbour list; with
         ``only_within_reach``, at the points that can reach G_c (:func:`within_reach`) only,
-        and zero at the others (whose G is below G_c); ``last_evaluated`` holds which."""
+        and zero at the others (whose G is below G_c); ``last_evaluated`` holds which.
+        ``owned`` (M,) bool, optional, with ``only_within_reach``: G only at these points (a
+        rank's own in a distributed run, whose others' G other ranks evaluate)."""
         failed = _per_point("failed", failed, len(mass), np.bool_)
         nb = self.neighbours
         level = self.critical_energy_release_rate / (self.C * self.epsilon)
@@ -334,7 +340,8 @@ class Eigenerosion:
         if only_within_reach and nb.checked_list is not None and len(nb.indptr) == len(mass) + 1:
             # the candidates of the hot points in the present list: where its rows are complete
             # (the bound below), they hold every point within reach, and are all that is needed
-            points = within_reach(energy_density, failed, nb.indptr, nb.indices, level)
+            points = _kept(within_reach(energy_density, failed, nb.indptr, nb.indices, level),
+                           owned)
             needed = np.zeros(len(mass), dtype=bool)
             needed[points] = True
         old = nb.indices
@@ -345,7 +352,8 @@ class Eigenerosion:
             nb.checked_list = indices
         if only_within_reach:
             if points is None or indices is not old:  # no list before, or a new one
-                points = within_reach(energy_density, failed, indptr, indices, level)
+                points = _kept(within_reach(energy_density, failed, indptr, indices, level),
+                               owned)
             self.last_evaluated = np.zeros(len(mass), dtype=bool)
             self.last_evaluated[points] = True
         else:
@@ -353,15 +361,17 @@ class Eigenerosion:
         return _rates(x, mass, energy_density, failed, indptr, indices, self.C, self.epsilon,
                       threads, points)
 
-    def update(self, material_points, threads: int | None = None) -> np.ndarray:
+    def update(self, material_points, threads: int | None = None, owned=None) -> np.ndarray:
         """Indices (sorted) of the intact points with G >= G_c (eq. 5), all evaluated on the
         same state; the caller fails them (``Simulation.fail``). G is evaluated only where it
         can reach G_c (:func:`within_reach`: the same failures as everywhere, at the cost of
-        the points near the hot ones); ``last_energy_release_rate`` keeps it, zero at the
-        points not evaluated (``last_evaluated`` false)."""
+        the points near the hot ones), and among the ``owned`` points (M,) bool where given;
+        ``last_energy_release_rate`` keeps it, zero at the points not evaluated
+        (``last_evaluated`` false). ``material_points``: anything with the arrays ``x``,
+        ``mass``, ``energy_density`` and ``failed`` of every point."""
         mp = material_points
         g = self.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed, threads,
-                                     only_within_reach=True)
+                                     only_within_reach=True, owned=owned)
         self.last_energy_release_rate = g
         return np.flatnonzero(~mp.failed & (g >= self.critical_energy_release_rate))
 
@@ -396,18 +406,27 @@ def discarded_points(indptr, indices, failed, previously_discarded=None, values=
     return unconnected_failed(indptr, indices, failed, previously_discarded, values, n_nodes)
 
 
-def unconnected_failed(indptr, indices, failed, previously_discarded, values, n_nodes: int
-                       ) -> np.ndarray:
+def unconnected_failed(indptr, indices, failed, previously_discarded, values, n_nodes: int,
+                       combine_live=None) -> np.ndarray:
     """:func:`discarded_points` on arguments the caller has already made valid (the solver's
-    own lists, every step): no O(nnz) checks of its own."""
+    own lists, every step): no O(nnz) checks of its own. ``combine_live``, optional: a function
+    that makes the live nodes of these rows (an np.intc array of 0 and 1, changed in place) the
+    live nodes of every rank (the points of a distributed run are split between ranks, the
+    nodes are not); it is called on every rank, whatever its rows."""
     m = len(failed)
     live = np.empty(max(n_nodes, 1), dtype=np.intc)
     unconnected = np.zeros(m, dtype=np.intc)
+    has_values = values is not None
+    arguments = (indptr, indices if len(indices) else live,
+                 values if has_values else np.zeros(1), int(has_values), failed.astype(np.intc))
+    if combine_live is not None:
+        if m:
+            _kernels.live_nodes(*arguments, live)
+        else:
+            live.fill(0)
+        combine_live(live)
     if m:
-        has_values = values is not None
-        _kernels.unconnected_failed_points(indptr, indices if len(indices) else live,
-                                           values if has_values else np.zeros(1),
-                                           int(has_values), failed.astype(np.intc), live,
+        _kernels.unconnected_failed_points(*arguments, int(combine_live is not None), live,
                                            unconnected)
     discarded = unconnected.astype(bool)
     if previously_discarded is not None:

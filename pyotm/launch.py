@@ -1,10 +1,9 @@
 """The MPI launch this process belongs to, read from the launcher's environment.
 
-pyotm runs on one process (OpenMP threads inside it); the domain decomposition over MPI ranks is
-not built yet. Started by ``mpiexec -n R`` with R > 1, every rank would run the whole problem
-and write into the same run directory, so ``pyotm run`` refuses instead: rank 0 says why in one
-line and every rank exits with status 2. The launchers' own variables are read (no mpi4py
-needed): Open MPI, MPICH / Intel MPI (Hydra's PMI) and MVAPICH2.
+Started by ``mpiexec -n R`` with R > 1, ``pyotm run`` splits the material points between the
+ranks (:mod:`pyotm.distributed`, through mpi4py); without a launcher it runs on one process and
+never imports mpi4py. The launchers' own variables are read, so that the question needs no MPI:
+Open MPI, MPICH / Intel MPI (Hydra's PMI) and MVAPICH2.
 """
 
 from __future__ import annotations
@@ -28,8 +27,3 @@ def launched_ranks(environ=None) -> tuple[int, int]:
             except ValueError:
                 continue
     return 1, 0
-
-
-def one_rank_message(size: int) -> str:
-    return (f"pyotm was started on {size} MPI ranks, but it runs on one (the MPI decomposition is "
-            f"not built yet): run it without mpiexec, with --threads for the cores of the machine")

@@ -11,6 +11,9 @@ An observer implements
 - ``finish(sim, end) -> dict``: the entries it adds to ``summary.json`` (units in the names) at
   the end of a run (:class:`RunEnd`); it may write its own tables and plots there.
 
+In a distributed run (:mod:`pyotm.distributed`) every rank calls ``start``, ``after_step`` and
+``close`` with its own points (a sum over them goes through ``sim.ranks.sums``), rank 0 alone
+``finish``, with the whole body in ``end.material_points``.
 Optional: ``final_frame_fields`` (a dict of material-point fields, set by ``finish``, added to
 the last VTK frame) and ``progress() -> str`` (shown after the progress bar).
 This module holds the observers every case may use: the energy balance (``energies.csv``,
@@ -64,21 +67,21 @@ def energy_row(sim) -> dict:
     mp = sim.material_points
     intact = ~mp.failed
     plastic = mp.internal.get("plastic_work")
+    plastic = 0.0 if plastic is None else float(np.dot(mp.volume0[intact], plastic[intact]))
+    plastic, eroded = sim.ranks.sums(plastic, sim.eroded_energy)  # every rank's points
     return {"t_s": e["time"], "kinetic_J": e["kinetic"], "internal_work_J": e["internal_work"],
             "discarded_kinetic_J": e["discarded_kinetic"], "drive_work_J": e["external_work"],
-            "stored_W_J": e["internal"],
-            "plastic_work_J": 0.0 if plastic is None else float(np.dot(mp.volume0[intact],
-                                                                       plastic[intact])),
-            "eroded_W_J": sim.eroded_energy}
+            "stored_W_J": e["internal"], "plastic_work_J": plastic, "eroded_W_J": eroded}
 
 
 def erosion_row(sim) -> dict:
     """Mass fractions of the failed (eroded, eq. 5) and of the discarded points at the end of the
     last step [-]."""
     mp = sim.material_points
-    total = float(np.sum(mp.mass))
-    return {"t_s": sim.time, "eroded_mass_fraction": float(np.sum(mp.mass[mp.failed])) / total,
-            "discarded_mass_fraction": float(np.sum(mp.mass[sim.discarded])) / total}
+    total, failed, discarded = sim.ranks.sums(  # every rank's points
+        np.sum(mp.mass), np.sum(mp.mass[mp.failed]), np.sum(mp.mass[sim.discarded]))
+    return {"t_s": sim.time, "eroded_mass_fraction": failed / total,
+            "discarded_mass_fraction": discarded / total}
 
 
 class EnergyBalance:
@@ -128,6 +131,7 @@ class ErosionFractions:
         return f"eroded {self.last['eroded_mass_fraction']:.1%}"
 
     def finish(self, sim, end):
-        fractions = erosion_row(sim)
-        return {"eroded_mass_fraction": fractions["eroded_mass_fraction"],
-                "discarded_mass_fraction": fractions["discarded_mass_fraction"]}
+        # the row of the last step: the state has not changed since (and rank 0 alone
+        # finishes a distributed run, so nothing here may gather from the ranks)
+        return {"eroded_mass_fraction": self.last["eroded_mass_fraction"],
+                "discarded_mass_fraction": self.last["discarded_mass_fraction"]}

@@ -14,7 +14,10 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import shutil
 import signal
+import sys
+import tempfile
 import threading
 import time as wall_clock
 from pathlib import Path
@@ -29,6 +32,7 @@ from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, check_run_dir, cl
                             open_run_dir, output_error, setup_run_log)
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
+from .distributed import Ranks
 from .solver import Simulation
 
 log = logging.getLogger("pyotm.run")
@@ -130,7 +134,7 @@ class Interrupted(KeyboardInterrupt):
 
 def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = False,
              resume: bool = False, progress: bool = True, resume_overrides: dict | None = None,
-             estimate_size=None) -> dict:
+             estimate_size=None, ranks: Ranks | None = None) -> dict:
     """Run the case that ``build_case(config)`` builds (None: the registered case that
     ``[case] name`` names, :mod:`pyotm.cases`); returns the summary (also in summary.json).
 
@@ -145,36 +149,91 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
     over the whole new run; by default the frame interval is kept), ``checkpoint_interval_s``
     and ``threads``.  A run that has reached its end and written its summary is left as it is
     (the summary is returned with ``"resumed": "already finished"``).
+
+    ``ranks``: the MPI ranks of a distributed run (:class:`~pyotm.distributed.Ranks`; default
+    one). Every rank builds the case and takes its share of the material points; rank 0 alone
+    writes the run directory (the frames and checkpoints whole, gathered from every rank), the
+    others write what their observers record into a temporary directory of their own, which
+    goes at the end. Every rank raises the same UserError; rank 0 returns the summary, the
+    others ``{"status": ..., "rank": r}``.
     """
     from .cases import get_case
 
+    ranks = Ranks() if ranks is None else ranks
     if resume:
-        return _resume(build_case, Path(out_dir), resume_overrides or {}, progress)
+        return _resume(build_case, Path(out_dir), resume_overrides or {}, progress, ranks)
     definition = get_case(config["case"]["name"])
-    check_run_dir(out_dir, overwrite)
+    _on_root(ranks, lambda: check_run_dir(out_dir, overwrite))
     estimate_size = estimate_size or definition.estimate_size
     if estimate_size is not None:
         check_memory(estimate_size(config), definition.resolution_text(config))
     case = (build_case or definition.build)(config)
-    run_dir = open_run_dir(out_dir, overwrite=overwrite, outputs=run_outputs(case.name))
-    with run_dir:
-        out = run_dir.path
+    run_dir = _on_root(ranks, lambda: open_run_dir(out_dir, overwrite=overwrite,
+                                                   outputs=run_outputs(case.name)))
+    with _entered(run_dir), _rank_directory(ranks, Path(out_dir)) as out:
         with _logged_errors(out, setup=True):
             with atomic_write(out / CONFIG, "w") as handle:
                 handle.write(configuration.to_toml(config))
             log.info("pyotm %s: starting %s", __version__, out)
-            sim = Simulation(case.problem, threads=config["run"]["threads"])
+            sim = _simulation(case, config, ranks)
             return _time_loop(sim, case, config, out, None, progress)
 
 
-def _resume(build_case, out: Path, overrides: dict, progress: bool) -> dict:
+def _simulation(case, config: dict, ranks: Ranks) -> Simulation:
+    """The Simulation of ``case`` on ``ranks`` (a UserError, the same on every rank, where the
+    ranks cannot share its points)."""
+    return Simulation(case.problem, threads=config["run"]["threads"], ranks=ranks)
+
+
+def _on_root(ranks: Ranks, action):
+    """``action()`` on rank 0 (its result there, None elsewhere); a UserError it raises is
+    raised on every rank, so that all stop with the same message."""
+    result, message = None, None
+    if ranks.is_root:
+        try:
+            result = action()
+        except UserError as error:
+            if ranks.size == 1:
+                raise
+            message = str(error)
+    message = ranks.bcast(message)
+    if message is not None:
+        raise UserError(message)
+    return result
+
+
+def _entered(run_dir):
+    """The run directory's lock where this rank holds it (rank 0), else nothing."""
+    return contextlib.nullcontext() if run_dir is None else run_dir
+
+
+@contextlib.contextmanager
+def _rank_directory(ranks: Ranks, out: Path):
+    """The directory this rank writes into: the run directory ``out`` on rank 0; on the
+    others a temporary one (with copies of the run's tables, which a resumed observer reads),
+    removed at the end."""
+    if ranks.is_root:
+        yield out.absolute()
+        return
+    scratch = Path(tempfile.mkdtemp(prefix=f"pyotm-rank{ranks.rank}-"))
+    try:
+        for table in out.glob("*.csv"):
+            shutil.copy(table, scratch / table.name)
+        yield scratch
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks) -> dict:
     out = out.absolute()
     for name in (CONFIG, CHECKPOINT):
         if not (out / name).is_file():
             raise UserError(f"cannot resume: {out / name} does not exist")
     recorded = configuration.validate(configuration.load_toml(out / CONFIG))
-    run_dir = open_run_dir(out, resume=True, outputs=run_outputs(recorded["case"]["name"]))
-    with run_dir, _logged_errors(out, setup=True):
+    run_dir = _on_root(ranks, lambda: open_run_dir(out, resume=True,
+                                                   outputs=run_outputs(recorded["case"]["name"])))
+    with _entered(run_dir), _rank_directory(ranks, out) as mine, \
+            _logged_errors(mine, setup=True):
         nodes, mp, t, step, extra = load_checkpoint(out / CHECKPOINT)
         record = extra.pop(RUN_RECORD, None) or {}
         _check_same_run(recorded, record.get("config"), out)
@@ -186,7 +245,7 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool) -> dict:
                 raise UserError(f"the run in {out} is finished (t = {t:.6g} s): the number of "
                                 f"frames applies to the frames still to come; give a later end "
                                 f"time to continue it")
-            if not (out / "report.txt").is_file():  # killed while writing its report
+            if not (out / "report.txt").is_file() and ranks.is_root:  # killed while reporting
                 log.info("resume: the run is finished at t = %.6e s; writing its report", t)
                 report.make_report(out)
             else:
@@ -200,15 +259,16 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool) -> dict:
                             f"material points, but {out / CONFIG} makes {len(case.problem.nodes)} "
                             f"and {len(case.problem.material_points)}: config.toml was changed "
                             f"after the run started")
-        if config != recorded:
+        if config != recorded and ranks.is_root:
             with atomic_write(out / CONFIG, "w") as handle:
                 handle.write(configuration.to_toml(config))
         log.info("pyotm %s: resuming %s", __version__, out)
-        sim = Simulation(case.problem, threads=config["run"]["threads"])
+        sim = _simulation(case, config, ranks)
         sim.restore(nodes, mp, t, step, extra)
+        del nodes, mp  # the whole body: a distributed run keeps its own points of it
         log.info("resumed at step %d, t = %.6e s (t_end = %.6e s, %d frames)", step, t,
                  config["run"]["t_end_s"], config["run"]["frames"])
-        return _time_loop(sim, case, config, out, record, progress)
+        return _time_loop(sim, case, config, mine, record, progress)
 
 
 def _check_same_run(recorded: dict, at_checkpoint: dict | None, out: Path) -> None:
@@ -325,14 +385,15 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     observers = [EnergyBalance(), *case.observers]
     # the last frame (with the fragments) is written after the final checkpoint: a resume from
     # that checkpoint writes it again
+    ranks = sim.ranks
     frames = FrameWriter(out, case.name, resume_from=None if start_time is None else
                          (np.nextafter(start_time, -1.0) if _reached(start_time, config)
-                          else start_time))
+                          else start_time)) if ranks.is_root else None
     next_frame = (int(np.count_nonzero(frame_times * (1 - _TIME_TOL) <= sim.time))
                   if resumed else 0)
     accounting = _Accounting(sim, record)
     last_checkpoint = wall_clock.perf_counter()
-    bar = _progress_bar(progress, t_end, sim.time)
+    bar = _progress_bar(progress and ranks.is_root, t_end, sim.time)
     status, error = "finished", None
     started = []
     try:
@@ -356,10 +417,15 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
                     next_frame += 1
                     _checkpoint(sim, out, accounting, config)
                     last_checkpoint = wall_clock.perf_counter()
-                elif (wall_clock.perf_counter() - last_checkpoint
-                      > config["run"]["checkpoint_interval_s"]) or stop.signal_name:
-                    _checkpoint(sim, out, accounting, config)
-                    last_checkpoint = wall_clock.perf_counter()
+                else:
+                    # rank 0's clock and signals decide for every rank (checkpoints gather)
+                    due, stop.signal_name = ranks.bcast((
+                        wall_clock.perf_counter() - last_checkpoint
+                        > config["run"]["checkpoint_interval_s"] or bool(stop.signal_name),
+                        stop.signal_name))
+                    if due:
+                        _checkpoint(sim, out, accounting, config)
+                        last_checkpoint = wall_clock.perf_counter()
                 if stop.signal_name and sim.time < t_end * (1 - _TIME_TOL):
                     raise Interrupted(stop.signal_name, out, sim.time, sim.step_count, True)
                 bar.update(min(sim.time, t_end) - min(t_before, t_end))  # the last step overshoots
@@ -368,6 +434,10 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     except SimulationError as exc:
         status, error = "failed", str(exc)
         log.error("simulation stopped: %s; the last good checkpoint and frames are kept", exc)
+        if ranks.size > 1:  # the other ranks wait in a collective of the step: end them all
+            print(f"pyotm: the simulation stopped on MPI rank {ranks.rank}: {exc}; the last good "
+                  f"checkpoint and frames are kept", file=sys.stderr, flush=True)
+            ranks.abort(3)
     except Interrupted as stop:
         stop.run_dir = out
         raise
@@ -381,14 +451,18 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     if status == "failed":  # the state in memory is the broken one: use the last good one
         _, mp, _, _, _ = load_checkpoint(out / CHECKPOINT)
     else:
-        mp = sim.material_points
+        mp = sim.gathered_material_points()  # the whole body on rank 0
+    if status == "finished":
+        velocity = sim.gathered(velocity)
+    if not ranks.is_root:  # rank 0 analyses and writes the end of the run
+        return {"status": status, "rank": ranks.rank}
     end = RunEnd(status=status, material_points=mp, out=out)
     entries = [observer.finish(sim, end) for observer in observers]
     if status == "finished":
         fields = {}
         for observer in observers:
             fields.update(getattr(observer, "final_frame_fields", {}))
-        _write_frame(sim, case, frames, velocity=velocity, **fields)
+        _write_frame(sim, case, frames, velocity=velocity, material_points=mp, **fields)
     summary = _summarise(sim, case, config, out, status, error, totals, entries)
     if status == "failed":
         raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
@@ -438,24 +512,31 @@ def _point_velocity(sim: Simulation) -> np.ndarray:
     return interpolate_to_points(sim.shape, sim.nodes.v)
 
 
-def _write_frame(sim: Simulation, case, frames: FrameWriter, velocity=None,
-                 **extra_fields) -> None:
-    """A frame of the current state; ``velocity (M, 3)``: the points' velocities, where the
-    shape functions that interpolate them have been released."""
-    if velocity is None:
-        velocity = _point_velocity(sim)
-    fields = material_point_fields(sim.material_points, velocity=velocity)
+def _write_frame(sim: Simulation, case, frames: FrameWriter | None, velocity=None,
+                 material_points=None, **extra_fields) -> None:
+    """A frame of the current state; ``velocity (M, 3)`` and ``material_points``: the points'
+    velocities and the points of the whole body, given where they were taken before the shape
+    functions were released. A distributed run gathers them to rank 0, which writes the frame
+    (``frames`` None on the others, which call this only to send their points)."""
+    if material_points is None:
+        velocity = sim.gathered(_point_velocity(sim) if velocity is None else velocity)
+        material_points = sim.gathered_material_points()
+    if frames is None:
+        return
+    fields = material_point_fields(material_points, velocity=velocity)
     fields.update(extra_fields)
-    frames.write(sim.time, sim.material_points, fields, sim.nodes, node_fields(sim.nodes))
+    frames.write(sim.time, material_points, fields, sim.nodes, node_fields(sim.nodes))
 
 
 def _checkpoint(sim: Simulation, out: Path, accounting: _Accounting, config: dict) -> None:
     """The state after the last step, with the run record: the configuration it was computed
     with and the run's accounting up to now."""
     record = {"config": config, **accounting.totals()}
-    save_checkpoint(out / CHECKPOINT, nodes=sim.nodes, material_points=sim.material_points,
-                    time=sim.time, step=sim.step_count,
-                    extra={**sim.solver_state(), RUN_RECORD: record})
+    state, material_points = sim.solver_state(), sim.gathered_material_points()
+    if sim.ranks.is_root:  # the whole body, gathered from every rank: any number resumes it
+        save_checkpoint(out / CHECKPOINT, nodes=sim.nodes, material_points=material_points,
+                        time=sim.time, step=sim.step_count,
+                        extra={**state, RUN_RECORD: record})
 
 
 def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
@@ -464,17 +545,17 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
     every parameter; then the report."""
     from .cases import get_case
 
-    mp = sim.material_points
+    n_points = sim.n_points
     wall = totals["wall_time_s"]
     observed = {}
     for entry in entries[1:]:
         observed.update(entry)
     summary = {
         "status": status, "error": error, **observed, **entries[0], **case.summary,
-        "n_nodes": len(sim.nodes), "n_material_points": len(mp),
+        "n_nodes": len(sim.nodes), "n_material_points": n_points,
         "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": wall,
-        "mp_steps_per_s": len(mp) * sim.step_count / wall if wall > 0 else None,
-        "threads": sim.threads, "pyotm_version": __version__,
+        "mp_steps_per_s": n_points * sim.step_count / wall if wall > 0 else None,
+        "threads": sim.threads, "mpi_ranks": sim.ranks.size, "pyotm_version": __version__,
         "phase_seconds": totals["phase_seconds"],
         "neighbour_list_builds": totals["neighbour_list_builds"],
         "neighbour_list_checks": totals["neighbour_list_checks"],

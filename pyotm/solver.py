@@ -18,10 +18,11 @@ import numpy as np
 
 from . import _kernels, assembly, maxent
 from ._threads import using_threads
+from .distributed import GlobalPoints, Partition, Ranks, gathered_points, owned_points
 from .erosion import unconnected_failed
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
-from .state import MaterialPoints, Nodes, SolverState
+from .state import PARTIAL_SUMS, MaterialPoints, Nodes, SolverState
 
 
 #: A loaded node with less than this fraction of the median mass of the loaded nodes is too
@@ -134,12 +135,17 @@ class Simulation:
     phase [s].
     """
 
-    def __init__(self, problem: Problem, threads: int | None = None):
+    def __init__(self, problem: Problem, threads: int | None = None, ranks: Ranks | None = None):
         self.problem = problem
         self.nodes = problem.nodes
-        self.material_points = mp = problem.material_points
         self.material = problem.material
         self.threads = threads
+        self.ranks = Ranks() if ranks is None else ranks
+        self.n_points = len(problem.material_points)  # of the whole body, on every rank
+        self.partition = self.global_points = None  # a distributed run's (_distribute)
+        if self.ranks.size > 1:
+            self._distribute(problem.material_points)
+        self.material_points = mp = problem.material_points
         if not mp.internal:
             mp.internal = problem.material.initial_state(len(mp))
         self.neighbourhoods = NodalNeighbourhoods(problem.skin, threads)
@@ -148,10 +154,7 @@ class Simulation:
         self.timings: dict[str, float] = defaultdict(float)
         self.light_loads_spread = 0  # loads moved off nodes too light to carry them
         self._dt = 0.0  # the step under way (none between steps)
-        self._F_old = np.empty_like(mp.F)
-        self._jacobian = np.empty(len(mp))
-        self._stress_old = np.empty_like(mp.stress)
-        self._work_increment = np.empty(len(mp))
+        self._make_point_work_arrays()
         stretch_squared = np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))
         mp.stretch_min[...] = np.sqrt(stretch_squared[:, 0])
         mp.stretch_max[...] = np.sqrt(stretch_squared[:, -1])
@@ -163,6 +166,61 @@ class Simulation:
         with using_threads(threads):
             self.material.update(mp.F, mp.F, 0.0, mp.internal, mp.stress, mp.energy_density,
                                  skip=mp.failed)
+
+    def _make_point_work_arrays(self) -> None:
+        mp = self.material_points
+        self._F_old = np.empty_like(mp.F)
+        self._jacobian = np.empty(len(mp))
+        self._stress_old = np.empty_like(mp.stress)
+        self._work_increment = np.empty(len(mp))
+
+    # ---------------------------------------------------------------- distributed runs
+    def _distribute(self, body: MaterialPoints) -> None:
+        """Keep the points of ``body`` that this rank owns (:class:`~pyotm.distributed.Partition`,
+        balanced by the live points) as the problem's material points, and what eq. (3) reads
+        of all of them (:class:`~pyotm.distributed.GlobalPoints`). The nodes stay whole."""
+        self.partition = Partition(self.ranks, body.x, ~body.discarded)
+        self.global_points = GlobalPoints.of(body)
+        self.problem.material_points = owned_points(body, self.partition.owned)
+
+    @property
+    def distributed(self) -> bool:
+        """Whether the material points are split between several ranks."""
+        return self.partition is not None
+
+    def global_ids(self, local: np.ndarray) -> np.ndarray:
+        """The indices in the whole body of this rank's material points ``local``."""
+        return self.partition.owned[local] if self.distributed else np.asarray(local)
+
+    def _global_id(self, p: int) -> int:
+        """The index in the whole body of this rank's material point ``p``."""
+        return int(self.partition.owned[p]) if self.distributed else int(p)
+
+    def _failed_everywhere(self) -> np.ndarray:
+        """(M,) bool: the failed points of the whole body (the tractions' facets read them)."""
+        return self.global_points.failed if self.distributed else self.material_points.failed
+
+    def _sum_nodal(self, mass: np.ndarray, force: np.ndarray) -> None:
+        """The nodal mass and force lumped by every rank's points, in place on every rank."""
+        if not self.distributed:
+            return
+        packed = np.empty((len(mass), 4))
+        packed[:, 0], packed[:, 1:] = mass, force
+        self.ranks.sum_to_all(packed)
+        mass[...], force[...] = packed[:, 0], packed[:, 1:]
+
+    def gathered_material_points(self) -> MaterialPoints | None:
+        """The material points of the whole body: this rank's own, or in a distributed run
+        those of every rank in the body's order on rank 0 (None on the others; every rank must
+        call it)."""
+        if not self.distributed:
+            return self.material_points
+        return gathered_points(self.material_points, self.partition)
+
+    def gathered(self, values: np.ndarray) -> np.ndarray | None:
+        """A per-point array of this rank's points for the whole body (as
+        :meth:`gathered_material_points`)."""
+        return values if not self.distributed else self.partition.gather_to_root(values)
 
     # ---------------------------------------------------------------- the state's scalars
     # (SolverState; the per-node and per-point state lives in Nodes and MaterialPoints)
@@ -226,11 +284,12 @@ class Simulation:
             self.force = np.empty_like(nodes.x)
             assembly.nodal_mass_and_force(self.shape, mass_weight, force_weight, mp.stress,
                                           nodes.mass, self.force, self._assembly_work)
+            self._sum_nodal(nodes.mass, self.force)
             external = nodes.force_external
             self._force_external_previous[...] = external
             external.fill(0.0)
             for traction in self.problem.tractions:
-                traction.add_nodal_forces(self.time, nodes.x, external, mp.failed)
+                traction.add_nodal_forces(self.time, nodes.x, external, self._failed_everywhere())
             has_mass = nodes.mass > 0
             external[~has_mass] = 0.0  # a node without mass carries no load
             self._spread_light_loads(mass_weight)
@@ -267,17 +326,26 @@ class Simulation:
         on_light = np.flatnonzero(np.isin(shape.indices, light))
         on_rows = np.searchsorted(shape.indptr, on_light, side="right") - 1
         on_nodes = shape.indices[on_light]
-        for a, load in zip(light, moved):
+        shares = []
+        for a in light:
             on_a = on_nodes == a
             entries, rows = on_light[on_a], on_rows[on_a]
             share = shape.values[entries] * mass_weight[rows]
             keep = share > 0
-            share, rows = share[keep] / share[keep].sum(), rows[keep]
-            for p, w in zip(rows, share):
+            shares.append((share[keep], rows[keep]))
+        totals = np.array([share.sum() for share, _ in shares])
+        self.ranks.sum_to_all(totals)  # the points of every rank that lump mass on the node
+        # a distributed run adds its ranks' shares, spread, to the loads; one rank adds each
+        spread = f if not self.distributed else np.zeros_like(f)
+        for (share, rows), total, load in zip(shares, totals, moved):
+            for p, w in zip(rows, share / total):
                 support = slice(shape.indptr[p], shape.indptr[p + 1])
                 nodes, values = shape.indices[support], shape.values[support]
                 kept = values != 0.0  # compact rows repeat their last node on their zero slots
-                f[nodes[kept]] += (w * values[kept])[:, None] * load
+                spread[nodes[kept]] += (w * values[kept])[:, None] * load
+        if self.distributed:
+            self.ranks.sum_to_all(spread)
+            f += spread
         self.light_loads_spread += len(light)
 
     def update_nodes(self, dt: float) -> None:
@@ -324,12 +392,15 @@ class Simulation:
         self.external_work += 0.5 * float(np.sum((nodes.force_external + self._force_external_previous)
                                                  * nodes.displacement_previous))
         v_now = self.nodes.v + 0.5 * self.state.dt_previous * self.acceleration
+        # the points' accounts are each rank's share (the nodes' are whole on every rank)
+        internal, internal_work, discarded_kinetic = self.ranks.sums(
+            self.internal_energy(), self.internal_work, self.discarded_kinetic_energy)
         self.energies = {
             "time": self.time,
             "kinetic": 0.5 * float(np.sum(self.nodes.mass * np.sum(v_now**2, axis=1))),
-            "internal": self.internal_energy(),
-            "internal_work": self.internal_work,
-            "discarded_kinetic": self.discarded_kinetic_energy,
+            "internal": internal,
+            "internal_work": internal_work,
+            "discarded_kinetic": discarded_kinetic,
             "external_work": self.external_work,
         }
 
@@ -348,8 +419,9 @@ class Simulation:
             bad = ~(self._jacobian > 0) & ~mp.failed
             if np.any(bad):
                 p = int(np.flatnonzero(bad)[0])
-                raise SimulationError(f"material point {p} inverted: det(dF) = {self._jacobian[p]:.3e}",
-                                      step=self.step_count, time=self.time, point=p)
+                raise SimulationError(f"material point {self._global_id(p)} inverted: det(dF) = "
+                                      f"{self._jacobian[p]:.3e}", step=self.step_count,
+                                      time=self.time, point=self._global_id(p))
 
     def constitutive_update(self, dt: float) -> None:
         """Line 6: stress, internal state and energy density at the new deformation of the intact
@@ -367,7 +439,7 @@ class Simulation:
             self.internal_work += float(np.dot(mp.volume0, self._work_increment))
             bad = ~np.isfinite(mp.energy_density)
             if np.any(bad):
-                p = int(np.flatnonzero(bad)[0])
+                p = self._global_id(int(np.flatnonzero(bad)[0]))
                 raise SimulationError(f"constitutive update of material point {p} gave NaN",
                                       step=self.step_count, time=self.time, point=p)
 
@@ -408,7 +480,17 @@ class Simulation:
         if self.problem.erosion is None:
             return
         with self._timed("erosion"):
-            self.fail(self.problem.erosion.update(self.material_points, threads=self.threads))
+            if not self.distributed:
+                self.fail(self.problem.erosion.update(self.material_points, threads=self.threads))
+                return
+            # eq. (3) at this rank's points reads the positions and W of every rank's
+            body, partition, mp = self.global_points, self.partition, self.material_points
+            partition.gather_all(mp.x, body.x)
+            partition.gather_all(mp.energy_density, body.energy_density)
+            newly = self.problem.erosion.update(body, threads=self.threads,
+                                                owned=partition.owned_mask)
+            body.failed[self.ranks.concatenate(newly)] = True
+            self.fail(partition.local_of(newly))
 
     def fail(self, newly: np.ndarray) -> None:
         """Every consequence of the failure of the points ``newly`` (indices), in one place:
@@ -427,7 +509,8 @@ class Simulation:
         mp.energy_density[newly] = 0.0
         shape = self.shape
         self._discard(unconnected_failed(shape.indptr, shape.indices, mp.failed, self.discarded,
-                                         shape.values, len(self.nodes)))
+                                         shape.values, len(self.nodes),
+                                         self.ranks.any_to_all if self.distributed else None))
 
     def update_neighbourhoods(self) -> None:
         """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed).
@@ -634,10 +717,13 @@ class Simulation:
         mp = self.material_points
         c = np.broadcast_to(self.material.wave_speed(mp.internal), (len(mp),))
         intact = ~mp.failed
-        if not np.any(intact):
+        dt = (float(self.problem.cfl * np.min(self._critical_length[intact] / c[intact]))
+              if np.any(intact) else math.inf)
+        dt = self.ranks.min(dt)  # over every rank's points
+        if not math.isfinite(dt):
             raise SimulationError("every material point has failed", step=self.step_count,
                                   time=self.time)
-        return float(self.problem.cfl * np.min(self._critical_length[intact] / c[intact]))
+        return dt
 
     def internal_energy(self) -> float:
         """``sum_p V0_p W_p`` [J] over the intact points (W per unit reference volume)."""
@@ -658,6 +744,9 @@ class Simulation:
         :meth:`restore` recomputes bitwise the same shape functions), the whole state."""
         state = dataclasses.asdict(self.state)
         del state["time"], state["step"]
+        if self.distributed:  # the whole body's accounts (each rank holds its share)
+            for name, total in zip(PARTIAL_SUMS, self.ranks.sums(*(state[n] for n in PARTIAL_SUMS))):
+                state[name] = total
         return {name: list(value) if isinstance(value, tuple) else value  # as JSON reads back
                 for name, value in state.items()}
 
@@ -667,16 +756,25 @@ class Simulation:
         :meth:`solver_state` at ``time`` after ``step`` steps. For a checkpoint of version 1
         (``pyotm.output.checkpoint``), which did not store the reference spacing, it is this
         problem's."""
-        if len(nodes) != len(self.nodes) or len(material_points) != len(self.material_points):
+        if len(nodes) != len(self.nodes) or len(material_points) != self.n_points:
             raise ValueError("the checkpoint does not belong to this problem (sizes differ)")
         if state.get("checkpoint_version") == 1:  # it had no reference spacing: the problem's
+            if self.distributed:
+                raise ValueError("a checkpoint of version 1 cannot be resumed on several ranks")
             material_points.spacing0 = self.material_points.spacing0.copy()
-        self.nodes, self.material_points = nodes, material_points
-        self.problem.nodes, self.problem.material_points = nodes, material_points
+        self.nodes = self.problem.nodes = nodes
+        self.problem.material_points = material_points
+        if self.distributed:  # decomposed again, by the live points of the checkpoint
+            self._distribute(material_points)
+        self.material_points = self.problem.material_points
+        self._make_point_work_arrays()
         self.state = SolverState(time=float(time), step=int(step), **{
             f.name: type(f.default)(state.get(f.name, f.default))
             for f in dataclasses.fields(SolverState)
             if f.name not in ("time", "step")})
+        if not self.ranks.is_root:  # rank 0 carries the body's accounts on
+            for name in PARTIAL_SUMS:
+                setattr(self.state, name, 0.0)
         self._support_size = None  # the construction's supports are not the restored state's
         self.update_neighbourhoods()
         self.update_shape_functions(recompute=True)

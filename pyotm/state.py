@@ -150,3 +150,8 @@ class SolverState:
     eroded_energy: float = 0.0
     discarded_kinetic_energy: float = 0.0
     lam_past_times: tuple = ()
+
+
+#: the accounts of :class:`SolverState` that sum over the material points: in a distributed run
+#: each rank holds its own points' share (``pyotm.distributed``), the rest is the same everywhere
+PARTIAL_SUMS = ("internal_work", "eroded_energy", "discarded_kinetic_energy")

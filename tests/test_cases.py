@@ -131,26 +131,11 @@ def test_the_time_loop_runs_the_observers_of_a_case(tmp_path):
     assert json.loads((tmp_path / "run" / "summary.json").read_text())["recorded_steps"] == steps
 
 
-@pytest.mark.parametrize("size_name, rank_name", [("OMPI_COMM_WORLD_SIZE", "OMPI_COMM_WORLD_RANK"),
-                                                  ("PMI_SIZE", "PMI_RANK")])
-def test_a_launch_on_several_mpi_ranks_is_refused_by_every_rank(tmp_path, capsys, monkeypatch,
-                                                                 size_name, rank_name):
-    """Started by mpiexec -n 2, each rank would run the whole cap into one directory: rank 0
-    says so in one line, every rank exits 2, nothing is written. One rank runs as without MPI."""
+def test_the_launch_is_read_from_the_launchers_variables():
+    """Open MPI's and Hydra's variables give (size, rank); none, or nonsense, one rank (a run on
+    several ranks: tests/test_distributed.py)."""
     from pyotm.launch import launched_ranks
 
-    out = tmp_path / "run"
-    monkeypatch.setenv(size_name, "2")
-    for rank in ("0", "1"):
-        monkeypatch.setenv(rank_name, rank)
-        assert cli.main(["run", "cap", "--resolution", "tiny", "--quiet", "--out", str(out)]) == 2
-        lines = error_lines(capsys)
-        if rank == "0":
-            assert len(lines) == 1 and "started on 2 MPI ranks" in lines[0], lines
-        else:
-            assert lines == []
-    assert not out.exists()
-    monkeypatch.setenv(size_name, "1")
-    monkeypatch.setenv(rank_name, "0")
-    assert launched_ranks() == (1, 0)
+    assert launched_ranks({"OMPI_COMM_WORLD_SIZE": "4", "OMPI_COMM_WORLD_RANK": "3"}) == (4, 3)
+    assert launched_ranks({"PMI_SIZE": "2", "PMI_RANK": "1"}) == (2, 1)
     assert launched_ranks({}) == (1, 0) and launched_ranks({"PMI_SIZE": "x"}) == (1, 0)

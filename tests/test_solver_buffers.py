@@ -3,6 +3,7 @@ change no result: a run that reuses the buffers equals one that allocates at eve
 bit; the kinetic energy booked for discarded points, the supports and the unconnected failed
 points equal their numpy definitions."""
 
+import math
 import sys
 from pathlib import Path
 
@@ -96,7 +97,9 @@ def test_discarded_kinetic_energy_is_the_lumped_nodal_energy(no_array_copies):
     newly[rows[:3]] = True
     sim.material_points.failed[rows[:3]] = True
     sim._discard(newly)
-    assert sim.discarded_kinetic_energy == np.float64(0.5) * np.dot(sim.material_points.mass[rows[:3]], lumped[:3])
+    # correctly rounded (math.fsum), so the same bits whatever the BLAS and its alignment
+    assert sim.discarded_kinetic_energy == 0.5 * math.fsum(sim.material_points.mass[rows[:3]]
+                                                           * lumped[:3])
 
 
 def test_supports_and_unconnected_points_equal_their_definitions(no_array_copies):
@@ -117,6 +120,53 @@ def test_supports_and_unconnected_points_equal_their_definitions(no_array_copies
         with using_threads(threads):
             assert np.array_equal(discarded_points(shape.indptr, shape.indices, failed,
                                                    values=shape.values), discarded)
+
+
+def test_the_discard_test_split_between_ranks_equals_the_whole(no_array_copies):
+    """The rows of a distributed run's ranks find their unconnected points from the live nodes
+    of every rank (``combine_live``, the ranks' logical or): the set of one process, which a
+    rank's own live nodes alone do not give (here one "rank" holds the bar's failed points,
+    and their live nodes are all the other's). ``live_nodes`` is the numpy definition."""
+    from pyotm.erosion import unconnected_failed
+
+    sim = split_bar()
+    run(sim, 10)
+    shape, failed = sim.shape, sim.material_points.failed
+    whole = discarded_points(shape.indptr, shape.indices, failed, values=shape.values)
+    m, n = len(failed), len(sim.nodes)
+
+    def rows(points):
+        lengths = np.diff(shape.indptr)[points]
+        ptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.intc)
+        entries = np.concatenate([np.arange(shape.indptr[p], shape.indptr[p + 1]) for p in points])
+        return ptr, shape.indices[entries], shape.values[entries], failed[points]
+
+    def live_of(ptr, indices, values, failed_rows):
+        live = np.zeros(n, dtype=np.intc)
+        with no_array_copies():
+            _kernels.live_nodes(ptr, indices, values, 1, failed_rows.astype(np.intc), live)
+        point = np.repeat(np.arange(len(failed_rows)), np.diff(ptr))
+        expected = np.zeros(n, dtype=np.intc)
+        expected[indices[(values != 0) & ~failed_rows[point]]] = 1
+        assert np.array_equal(live, expected)
+        return live
+
+    broken, intact = np.flatnonzero(failed), np.flatnonzero(~failed)
+    alone = []
+    for mine, other in ((broken, intact), (intact, broken)):
+        ptr, indices, values, failed_rows = rows(mine)
+        others = live_of(*rows(other))
+        calls = []
+
+        def combine(live):
+            calls.append(1)
+            np.maximum(live, others, out=live)
+
+        part = unconnected_failed(ptr, indices, failed_rows, None, values, n, combine)
+        assert calls == [1] and np.array_equal(part, whole[mine])
+        alone.append(np.array_equal(unconnected_failed(ptr, indices, failed_rows, None, values,
+                                                       n), whole[mine]))
+    assert np.any(whole) and not all(alone)
 
 
 def test_a_rebuild_of_the_lists_does_not_hold_the_old_ones(monkeypatch):

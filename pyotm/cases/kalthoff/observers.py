@@ -50,8 +50,12 @@ class CrackPath:
 
     def after_step(self, sim, t_before):
         mp = sim.material_points
-        for p in np.flatnonzero(mp.failed & ~self.failed):
-            self.series.append({"t_s": sim.time, "x_m": mp.x[p, 0], "y_m": mp.x[p, 1]})
+        new = np.flatnonzero(mp.failed & ~self.failed)
+        # every rank's new failures, in the order of the body's points
+        ids = sim.ranks.concatenate(sim.global_ids(new))
+        x, y = (sim.ranks.concatenate(mp.x[new, k]) for k in (0, 1))
+        for i in np.argsort(ids, kind="stable"):
+            self.series.append({"t_s": sim.time, "x_m": x[i], "y_m": y[i]})
         self.failed = mp.failed.copy()
 
     def close(self):

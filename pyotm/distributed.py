@@ -1,0 +1,207 @@
+"""A run on several MPI ranks (mpi4py): the material points split between the ranks, the nodes
+on every rank (docs/parallel.md, "The distributed step").
+
+:class:`Ranks` is the communicator of a run: mpi4py's ``COMM_WORLD`` under ``mpiexec -n R``, or
+one rank without MPI, for which every operation is the identity, so that a one-rank run takes
+exactly the code path (and gives bitwise the results) of a run without MPI. Every collective
+gives the same bits on every rank: a rank's nodes are moved by the same forces as another's
+only if they are equal to the last bit, so sums are reduced to rank 0 in MPI's fixed order for
+R ranks and broadcast from there, never all-reduced (whose result MPI does not promise to be
+the same on every rank).
+
+:class:`Partition` says which material points a rank owns: the recursive coordinate bisection
+of their positions weighted by the live points (:class:`pyotm.decomposition.Bisection`),
+computed alike on every rank from the same data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .decomposition import Bisection
+from .errors import UserError
+from .launch import launched_ranks
+from .state import MaterialPoints
+
+
+class Ranks:
+    """The ranks of a run; ``comm``: an mpi4py communicator, or None for one rank."""
+
+    def __init__(self, comm=None):
+        self.comm = comm
+        self.size = 1 if comm is None else comm.Get_size()
+        self.rank = 0 if comm is None else comm.Get_rank()
+
+    @classmethod
+    def of_launch(cls) -> "Ranks":
+        """The ranks this process was started on: one without ``mpiexec`` (mpi4py is not
+        imported), ``COMM_WORLD`` with it. A launch on several ranks without mpi4py is a
+        UserError naming the extra that brings it."""
+        size, _ = launched_ranks()
+        if size == 1:
+            return cls()
+        try:
+            from mpi4py import MPI
+        except ImportError:
+            raise UserError(f"pyotm was started on {size} MPI ranks, but mpi4py is not installed: "
+                            f"pip install \"pyotm[mpi]\" (or mpi4py built on your MPI), or run "
+                            f"without mpiexec") from None
+        comm = MPI.COMM_WORLD
+        if comm.Get_size() != size:
+            raise UserError(f"the launcher says {size} MPI ranks but MPI has {comm.Get_size()}: "
+                            f"mpi4py is built on another MPI than mpiexec's (docs/parallel.md)")
+        return cls(comm)
+
+    @property
+    def is_root(self) -> bool:
+        return self.rank == 0
+
+    # ------------------------------------------------------------------ collectives
+    def sum_to_all(self, array: np.ndarray) -> None:
+        """Replace the C-contiguous float64 ``array`` by its sum over the ranks, the same bits
+        on every rank (reduced to rank 0, then broadcast)."""
+        if self.comm is None:
+            return
+        from mpi4py import MPI
+        if self.is_root:
+            self.comm.Reduce(MPI.IN_PLACE, array, op=MPI.SUM, root=0)
+        else:
+            self.comm.Reduce(array, None, op=MPI.SUM, root=0)
+        self.comm.Bcast(array, root=0)
+
+    def any_to_all(self, flags: np.ndarray) -> None:
+        """Replace the np.intc 0/1 ``flags`` by their logical or over the ranks (exact)."""
+        if self.comm is None:
+            return
+        from mpi4py import MPI
+        self.comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
+
+    def min(self, value: float) -> float:
+        """The least ``value`` over the ranks (exact, so the same everywhere)."""
+        if self.comm is None:
+            return value
+        from mpi4py import MPI
+        return float(self.comm.allreduce(float(value), op=MPI.MIN))
+
+    def sums(self, *values: float) -> tuple[float, ...]:
+        """The sums over the ranks of a few scalars, added in rank order on every rank (so the
+        same bits everywhere, and the same order whatever MPI's algorithm); one rank: the values
+        themselves."""
+        if self.comm is None:
+            return tuple(float(v) for v in values)
+        parts = self.comm.allgather([float(v) for v in values])
+        totals = list(parts[0])
+        for part in parts[1:]:
+            totals = [a + b for a, b in zip(totals, part)]
+        return tuple(totals)
+
+    def concatenate(self, array: np.ndarray) -> np.ndarray:
+        """Every rank's ``array`` (1-D), in rank order, on every rank."""
+        if self.comm is None:
+            return array
+        return np.concatenate(self.comm.allgather(np.ascontiguousarray(array)))
+
+    def bcast(self, value):
+        return value if self.comm is None else self.comm.bcast(value, root=0)
+
+    def barrier(self) -> None:
+        if self.comm is not None:
+            self.comm.Barrier()
+
+    def abort(self, status: int) -> None:
+        """End every rank with ``status`` (MPI_Abort): what a rank does that cannot go on while
+        the others wait for it in a collective."""
+        if self.comm is not None:
+            self.comm.Abort(status)
+
+
+class Partition:
+    """The material points each of ``ranks`` owns: the bisection of ``positions (M, 3)`` into
+    ``ranks.size`` parts of equal numbers of ``live (M,)`` points (a discarded point costs no
+    work). ``owned``: the sorted global ids of this rank's points; ``order``: every rank's
+    owned ids, rank after rank (``counts`` each), the order of :meth:`gather_all`."""
+
+    def __init__(self, ranks: Ranks, positions: np.ndarray, live: np.ndarray):
+        self.ranks = ranks
+        self.n_points = len(positions)
+        if ranks.size > int(np.count_nonzero(live)):
+            raise UserError(f"the run has {ranks.size} MPI ranks but only "
+                            f"{int(np.count_nonzero(live))} live material points: use at most "
+                            f"that many ranks (each rank needs points to work on)")
+        part = Bisection(positions, ranks.size, weights=live.astype(np.float64)).part
+        self.order = np.argsort(part, kind="stable")
+        self.counts = np.bincount(part, minlength=ranks.size)
+        self.starts = np.concatenate([[0], np.cumsum(self.counts)])
+        self.owned = self.order[self.starts[ranks.rank]:self.starts[ranks.rank + 1]]
+        self.owned_mask = np.zeros(self.n_points, dtype=bool)
+        self.owned_mask[self.owned] = True
+
+    def local_of(self, ids: np.ndarray) -> np.ndarray:
+        """The local indices of the global ``ids``, which this rank owns."""
+        return np.searchsorted(self.owned, ids).astype(np.intp)
+
+    def gather_all(self, local: np.ndarray, out: np.ndarray) -> None:
+        """``out[owned of each rank] = local of that rank`` on every rank: the per-point array
+        ``local`` (owned points first axis, C-contiguous float64) made global."""
+        comm = self.ranks.comm
+        if comm is None:
+            out[...] = local
+            return
+        from mpi4py import MPI
+        width = int(np.prod(local.shape[1:], dtype=np.int64))
+        gathered = np.empty((self.n_points,) + local.shape[1:])
+        comm.Allgatherv(np.ascontiguousarray(local, dtype=np.float64),
+                        [gathered, self.counts * width, self.starts[:-1] * width, MPI.DOUBLE])
+        out[self.order] = gathered
+
+    def gather_to_root(self, local: np.ndarray) -> np.ndarray | None:
+        """The per-point array ``local`` of every rank in global order on rank 0 (None on the
+        others)."""
+        comm = self.ranks.comm
+        if comm is None:
+            return local
+        parts = comm.gather(np.ascontiguousarray(local), root=0)
+        if not self.ranks.is_root:
+            return None
+        full = np.empty((self.n_points,) + local.shape[1:], dtype=local.dtype)
+        full[self.order] = np.concatenate(parts)
+        return full
+
+
+def owned_points(mp: MaterialPoints, ids: np.ndarray) -> MaterialPoints:
+    """The material points ``ids`` of ``mp``: every per-point array taken at them (copies)."""
+    fields = {name: getattr(mp, name)[ids].copy() for name in _per_point_fields()}
+    return MaterialPoints(internal={k: v[ids].copy() for k, v in mp.internal.items()}, **fields)
+
+
+def gathered_points(mp: MaterialPoints, partition: Partition) -> MaterialPoints | None:
+    """The material points of every rank, in global order, on rank 0 (None on the others)."""
+    fields = {name: partition.gather_to_root(getattr(mp, name)) for name in _per_point_fields()}
+    internal = {k: partition.gather_to_root(v) for k, v in sorted(mp.internal.items())}
+    if not partition.ranks.is_root:
+        return None
+    return MaterialPoints(internal=internal, **fields)
+
+
+def _per_point_fields() -> tuple[str, ...]:
+    import dataclasses
+    return tuple(f.name for f in dataclasses.fields(MaterialPoints) if f.name != "internal")
+
+
+@dataclass
+class GlobalPoints:
+    """What eq. (3) reads of every material point, on every rank: positions ``x (M, 3)`` [m],
+    ``mass (M,)`` [kg], ``energy_density (M,)`` [J/m^3] and ``failed (M,)``; the first and third
+    are gathered every step (:meth:`Partition.gather_all`), the failures as they happen."""
+
+    x: np.ndarray
+    mass: np.ndarray
+    energy_density: np.ndarray
+    failed: np.ndarray
+
+    @classmethod
+    def of(cls, mp: MaterialPoints) -> "GlobalPoints":
+        return cls(x=mp.x.copy(), mass=mp.mass.copy(), energy_density=mp.energy_density.copy(),
+                   failed=mp.failed.copy())

@@ -1,0 +1,224 @@
+"""The distributed run (pyotm.distributed): the points split between MPI ranks, the nodes whole
+on every rank. R = 2 and R = 4 (oversubscribed) reproduce R = 1 to round-off on the tiny cap,
+a checkpoint of R ranks resumes on another number, bad input and a failing rank end every rank.
+
+The MPI tests start ``mpiexec`` (the mpich wheel's, beside this Python, or the PATH's) on this
+Python; they are skipped where mpi4py is not installed (``pip install ".[mpi]"``).
+
+The tolerance: the ranks differ from one rank only in the order in which the nodal mass and
+forces of their points are added (one rank adds them in chunks of point ids, R ranks add their
+sums), 1 ulp of a nodal force a step. That perturbation grows like any other in a fracturing
+body; on the tiny cap to 40 us it reaches 1e-14 of the witness velocity and the energies (the
+measurement of docs/parallel.md), so ``RTOL`` = 1e-9 leaves five orders of magnitude, and an
+erosion decision taken within round-off of G_c, which would change the answer by a point, has
+not happened in these runs: the steps, the fragment count and the eroded points are equal.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pyotm import cli
+from pyotm.distributed import Partition, Ranks
+from pyotm.errors import UserError
+
+RTOL = 1e-9
+#: the tiny cap to this end time [us]: erosion starts at about 5 us
+T_END_US = 10
+HAS_MPI = importlib.util.find_spec("mpi4py") is not None
+
+
+def _mpiexec() -> str | None:
+    beside = Path(sys.executable).parent / "mpiexec"
+    return str(beside) if beside.is_file() else shutil.which("mpiexec")
+
+
+needs_mpi = pytest.mark.skipif(not HAS_MPI or _mpiexec() is None,
+                               reason="mpi4py and mpiexec (pip install '.[mpi]') are not installed")
+
+
+def _run(ranks: int, *args, timeout: float = 600) -> subprocess.CompletedProcess:
+    """``pyotm`` on ``ranks`` MPI ranks (1: without mpiexec), one thread each."""
+    command = [sys.executable, "-m", "pyotm.cli", *args]
+    if ranks > 1:
+        command = [_mpiexec(), "-n", str(ranks), *command]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def _table(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as handle:
+        rows = list(csv.reader(handle))
+    return {name: np.array([float(r[k]) for r in rows[1:]])
+            for k, name in enumerate(rows[0]) if name not in ("fragment",)}
+
+
+def _assert_same_run(a: Path, b: Path) -> None:
+    for name in ("velocity.csv", "erosion.csv", "energies.csv", "fragments.csv"):
+        ta, tb = _table(a / name), _table(b / name)
+        assert ta.keys() == tb.keys()
+        for column in ta:
+            assert len(ta[column]) == len(tb[column]), (name, column)
+            scale = np.max(np.abs(ta[column][np.isfinite(ta[column])]), initial=0.0)
+            np.testing.assert_allclose(tb[column], ta[column], rtol=RTOL, atol=RTOL * scale,
+                                       err_msg=f"{name}: {column}")
+
+
+@pytest.fixture(scope="module")
+def one_rank(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("r1") / "run"
+    done = _run(1, "run", "cap", "--resolution", "tiny", "--t-end", str(T_END_US), "--quiet",
+                "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@needs_mpi
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
+    """mpiexec -n R pyotm run cap: the witness, erosion, energies and fragment tables of R = 1
+    to RTOL (the steps and fragments equal), written once, by rank 0; ParaView's cap.pvd and
+    the frames as on one rank; the summary says R."""
+    import json
+
+    out = tmp_path / "run"
+    done = _run(ranks, "run", "cap", "--resolution", "tiny", "--t-end", str(T_END_US), "--quiet",
+                "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("done:") == 1 and done.stderr == ""  # rank 0 reports
+    _assert_same_run(one_rank, out)
+    summary, reference = (json.loads((d / "summary.json").read_text()) for d in (out, one_rank))
+    assert summary["mpi_ranks"] == ranks and reference["mpi_ranks"] == 1
+    for key in ("n_steps", "n_fragments", "n_material_points", "n_nodes"):
+        assert summary[key] == reference[key], key
+    assert sorted(p.name for p in (out / "frames").iterdir()) == \
+        sorted(p.name for p in (one_rank / "frames").iterdir())
+    import re
+    files, times = ([re.findall(pattern, (d / "cap.pvd").read_text()) for d in (out, one_rank)]
+                    for pattern in (r'file="([^"]+)"', r'timestep="([^"]+)"'))
+    assert files[0] == files[1]  # the frames' times: the run's, to round-off
+    np.testing.assert_allclose(np.array(times[0], float), np.array(times[1], float), rtol=RTOL)
+
+
+@needs_mpi
+def test_a_checkpoint_of_two_ranks_resumes_on_one_and_on_four(one_rank, tmp_path):
+    """The checkpoint holds the whole body (gathered by rank 0), so any number of ranks resumes
+    it: R = 2 to 5 us, then R = 4 (and, from a copy, R = 1) to 10 us give the uninterrupted
+    run's tables to RTOL."""
+    first = tmp_path / "run"
+    done = _run(2, "run", "cap", "--resolution", "tiny", "--t-end", "5", "--quiet",
+                "--out", str(first))
+    assert done.returncode == 0, done.stderr
+    copy = tmp_path / "copy"
+    shutil.copytree(first, copy)
+    for ranks, out in ((4, first), (1, copy)):
+        done = _run(ranks, "run", "--resume", str(out), "--t-end", str(T_END_US), "--quiet")
+        assert done.returncode == 0, done.stderr
+        _assert_same_run(one_rank, out)
+
+
+@needs_mpi
+def test_bad_input_on_two_ranks_is_one_line_from_rank_0_and_exit_2_everywhere(tmp_path):
+    out = tmp_path / "run"
+    done = _run(2, "run", "cap", "--resolution", "nonsense", "--quiet", "--out", str(out))
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pyotm: error:") and "nonsense" in lines[0]
+    assert not out.exists()
+
+
+@needs_mpi
+def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path):
+    """A SimulationError on rank 1 alone (the other waits for it in the next collective): the
+    failing rank says so in one line and MPI_Abort ends every rank with a non-zero status."""
+    script = tmp_path / "fail_on_rank_1.py"
+    script.write_text(
+        "import sys\n"
+        "from pyotm import cli, solver\n"
+        "from pyotm.errors import SimulationError\n"
+        "original = solver.Simulation.constitutive_update\n"
+        "def broken(self, dt):\n"
+        "    original(self, dt)\n"
+        "    if self.ranks.rank == 1 and self.step_count == 5:\n"
+        "        raise SimulationError('constitutive update of material point 7 gave NaN',\n"
+        "                              step=self.step_count, time=self.time, point=7)\n"
+        "solver.Simulation.constitutive_update = broken\n"
+        f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '2', '--quiet',\n"
+        f"                   '--out', {str(tmp_path / 'run')!r}]))\n")
+    done = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(script)],
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode != 0
+    assert "the simulation stopped on MPI rank 1: constitutive update of material point 7" \
+        in done.stderr
+
+
+def test_a_launch_on_several_ranks_without_mpi4py_is_refused_in_one_line(tmp_path, capsys,
+                                                                         monkeypatch):
+    """Started by mpiexec without mpi4py: rank 0 names the extra that brings it, every rank
+    exits 2, nothing is written."""
+    monkeypatch.setitem(sys.modules, "mpi4py", None)  # import mpi4py fails
+    out = tmp_path / "run"
+    monkeypatch.setenv("PMI_SIZE", "2")
+    for rank in ("0", "1"):
+        monkeypatch.setenv("PMI_RANK", rank)
+        assert cli.main(["run", "cap", "--resolution", "tiny", "--quiet", "--out", str(out)]) == 2
+        lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+        if rank == "0":
+            assert len(lines) == 1 and "mpi4py is not installed" in lines[0], lines
+            assert 'pip install "pyotm[mpi]"' in lines[0]
+        else:
+            assert lines == []
+    assert not out.exists()
+
+
+class _RankView(Ranks):
+    """The ranks as rank ``rank`` of ``size`` sees them, without MPI (what the partition
+    computes needs no communication)."""
+
+    def __init__(self, size: int, rank: int):
+        super().__init__()
+        self.size, self.rank = size, rank
+
+
+def test_the_partition_gives_each_point_to_one_rank_with_equal_live_shares():
+    rng = np.random.default_rng(3)
+    x = rng.random((1000, 3)) * [1.0, 0.2, 0.01]
+    live = rng.random(1000) > 0.3
+    owned = [Partition(_RankView(5, r), x, live).owned for r in range(5)]
+    every = np.concatenate(owned)
+    assert np.array_equal(np.sort(every), np.arange(1000))  # each point once
+    shares = [np.count_nonzero(live[o]) for o in owned]
+    assert max(shares) - min(shares) <= 3, shares  # within one point per level of the tree
+    part = Partition(_RankView(5, 2), x, live)
+    assert np.array_equal(part.order[part.starts[2]:part.starts[3]], owned[2])
+    assert np.all(np.diff(owned[2]) > 0)
+    assert np.array_equal(part.local_of(owned[2][[0, 5, 9]]), [0, 5, 9])
+
+
+def test_more_ranks_than_live_points_is_a_user_error():
+    x = np.random.default_rng(0).random((10, 3))
+    live = np.zeros(10, dtype=bool)
+    live[:3] = True
+    with pytest.raises(UserError, match="4 MPI ranks but only 3 live material points"):
+        Partition(_RankView(4, 0), x, live)
+
+
+def test_one_rank_is_the_identity():
+    ranks = Ranks()
+    a = np.arange(4.0)
+    ranks.sum_to_all(a)
+    flags = np.array([0, 1], dtype=np.intc)
+    ranks.any_to_all(flags)
+    assert a.tolist() == [0, 1, 2, 3] and flags.tolist() == [0, 1]
+    assert ranks.sums(1.5, 2.0) == (1.5, 2.0) and ranks.min(3.0) == 3.0
+    assert ranks.concatenate(a) is a and ranks.bcast("x") == "x" and ranks.is_root
