@@ -45,7 +45,7 @@ def main() -> None:
     args = parser.parse_args()
     variants = [(1, 1), (args.ranks, 1), (1, args.ranks)]
     walls = {v: [] for v in variants}
-    steps = {}
+    steps, payload = {}, {}
     with tempfile.TemporaryDirectory() as scratch:
         for repeat in range(args.repeat):
             for ranks, threads in variants:
@@ -53,6 +53,7 @@ def main() -> None:
                               Path(scratch) / f"r{ranks}t{threads}_{repeat}")
                 walls[(ranks, threads)].append(summary["wall_time_s"])
                 steps[(ranks, threads)] = (summary["n_steps"], summary["n_material_points"])
+                payload[(ranks, threads)] = summary.get("mpi_payload_bytes_per_step")
     if len({s for s in steps.values()}) != 1:
         raise SystemExit(f"the variants took different steps: {steps}")
     n_steps, points = steps[variants[0]]
@@ -67,6 +68,8 @@ def main() -> None:
         every = ", ".join(f"{w:.1f}" for w in walls[(ranks, threads)])
         print(f"| {ranks} x {threads} | {wall:.1f} ({every}) | {points * n_steps / wall:.3g} | "
               f"{speedup:.2f} | {speedup / (ranks * threads):.2f} |")
+    moved = payload[(args.ranks, 1)]
+    print(f"collectives' payload per rank and step on {args.ranks} ranks: {moved / 1e6:.3f} MB")
 
 
 if __name__ == "__main__":

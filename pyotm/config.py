@@ -28,7 +28,8 @@ DEFAULTS: dict[str, dict] = {
     "material": {},
     "solver": {"gamma": 1.8, "tol0": 1e-6, "cfl": 0.3, "skin": 0.15, "support": "isotropic",
                "pressure": "local"},
-    "run": {"t_end_s": None, "frames": 20, "checkpoint_interval_s": 120.0, "threads": None},
+    "run": {"t_end_s": None, "frames": 20, "checkpoint_interval_s": 120.0, "threads": None,
+            "rebalance_imbalance": 0.25},
 }
 
 #: sections whose keys are checked by the objects they configure, not here
@@ -208,6 +209,7 @@ def validate(config: dict) -> dict:
     need("run", "frames", lambda v: 1 <= v <= MAX_FRAMES, f"an integer in [1, {MAX_FRAMES}]")
     need("run", "checkpoint_interval_s", lambda v: v > 0, "> 0 s (wall-clock)")
     need("run", "threads", lambda v: 1 <= v <= MAX_THREADS, f"an integer in [1, {MAX_THREADS}]")
+    need("run", "rebalance_imbalance", lambda v: v >= 0, ">= 0")
     definition.validate(config)
     return config
 

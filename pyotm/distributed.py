@@ -27,12 +27,17 @@ from .state import MaterialPoints
 
 
 class Ranks:
-    """The ranks of a run; ``comm``: an mpi4py communicator, or None for one rank."""
+    """The ranks of a run; ``comm``: an mpi4py communicator, or None for one rank.
+
+    ``payload_bytes`` counts the data of the collectives of the steps (the buffer a rank adds
+    in or receives, once per call; not the frames' and checkpoints' gathers): what a step
+    moves, whatever MPI's algorithm makes of it on the wire."""
 
     def __init__(self, comm=None):
         self.comm = comm
         self.size = 1 if comm is None else comm.Get_size()
         self.rank = 0 if comm is None else comm.Get_rank()
+        self.payload_bytes = 0
 
     @classmethod
     def of_launch(cls) -> "Ranks":
@@ -65,6 +70,7 @@ class Ranks:
         if self.comm is None:
             return
         from mpi4py import MPI
+        self.payload_bytes += array.nbytes
         if self.is_root:
             self.comm.Reduce(MPI.IN_PLACE, array, op=MPI.SUM, root=0)
         else:
@@ -76,6 +82,7 @@ class Ranks:
         if self.comm is None:
             return
         from mpi4py import MPI
+        self.payload_bytes += flags.nbytes
         self.comm.Allreduce(MPI.IN_PLACE, flags, op=MPI.MAX)
 
     def min(self, value: float) -> float:
@@ -92,6 +99,7 @@ class Ranks:
         if self.comm is None:
             return tuple(float(v) for v in values)
         parts = self.comm.allgather([float(v) for v in values])
+        self.payload_bytes += 8 * len(values) * self.size
         totals = list(parts[0])
         for part in parts[1:]:
             totals = [a + b for a, b in zip(totals, part)]
@@ -101,7 +109,13 @@ class Ranks:
         """Every rank's ``array`` (1-D), in rank order, on every rank."""
         if self.comm is None:
             return array
-        return np.concatenate(self.comm.allgather(np.ascontiguousarray(array)))
+        whole = np.concatenate(self.comm.allgather(np.ascontiguousarray(array)))
+        self.payload_bytes += whole.nbytes
+        return whole
+
+    def gather(self, value) -> list | None:
+        """Every rank's ``value`` in a list on rank 0 (None on the others)."""
+        return [value] if self.comm is None else self.comm.gather(value, root=0)
 
     def bcast(self, value):
         return value if self.comm is None else self.comm.bcast(value, root=0)
@@ -117,6 +131,14 @@ class Ranks:
             self.comm.Abort(status)
 
 
+def check_ranks(size: int, live_points: int) -> None:
+    """A UserError where ``size`` ranks are more than the ``live_points`` to share."""
+    if size > live_points:
+        raise UserError(f"the run has {size} MPI ranks but only {live_points} live material "
+                        f"points: use at most that many ranks (each rank needs points to work "
+                        f"on)")
+
+
 class Partition:
     """The material points each of ``ranks`` owns: the bisection of ``positions (M, 3)`` into
     ``ranks.size`` parts of equal numbers of ``live (M,)`` points (a discarded point costs no
@@ -126,10 +148,7 @@ class Partition:
     def __init__(self, ranks: Ranks, positions: np.ndarray, live: np.ndarray):
         self.ranks = ranks
         self.n_points = len(positions)
-        if ranks.size > int(np.count_nonzero(live)):
-            raise UserError(f"the run has {ranks.size} MPI ranks but only "
-                            f"{int(np.count_nonzero(live))} live material points: use at most "
-                            f"that many ranks (each rank needs points to work on)")
+        check_ranks(ranks.size, int(np.count_nonzero(live)))
         part = Bisection(positions, ranks.size, weights=live.astype(np.float64)).part
         self.order = np.argsort(part, kind="stable")
         self.counts = np.bincount(part, minlength=ranks.size)
@@ -152,6 +171,7 @@ class Partition:
         from mpi4py import MPI
         width = int(np.prod(local.shape[1:], dtype=np.int64))
         gathered = np.empty((self.n_points,) + local.shape[1:])
+        self.ranks.payload_bytes += gathered.nbytes
         comm.Allgatherv(np.ascontiguousarray(local, dtype=np.float64),
                         [gathered, self.counts * width, self.starts[:-1] * width, MPI.DOUBLE])
         out[self.order] = gathered
@@ -183,6 +203,21 @@ def gathered_points(mp: MaterialPoints, partition: Partition) -> MaterialPoints 
     if not partition.ranks.is_root:
         return None
     return MaterialPoints(internal=internal, **fields)
+
+
+def everywhere_points(mp: MaterialPoints, partition: Partition) -> MaterialPoints:
+    """The material points of every rank, in global order, on every rank."""
+    comm = partition.ranks.comm
+
+    def whole(local):
+        if comm is None:
+            return local.copy()
+        full = np.empty((partition.n_points,) + local.shape[1:], dtype=local.dtype)
+        full[partition.order] = np.concatenate(comm.allgather(np.ascontiguousarray(local)))
+        return full
+
+    return MaterialPoints(internal={k: whole(v) for k, v in sorted(mp.internal.items())},
+                          **{name: whole(getattr(mp, name)) for name in _per_point_fields()})
 
 
 def _per_point_fields() -> tuple[str, ...]:

@@ -32,7 +32,7 @@ from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, check_run_dir, cl
                             open_run_dir, output_error, setup_run_log)
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
-from .distributed import Ranks
+from .distributed import Ranks, check_ranks
 from .solver import Simulation
 
 log = logging.getLogger("pyotm.run")
@@ -44,7 +44,7 @@ RUN_RECORD = "run_record"
 
 
 #: the part of the configuration a resume may change: the end, the frames, the threads
-RESUMABLE = ("t_end_s", "frames", "checkpoint_interval_s", "threads")
+RESUMABLE = ("t_end_s", "frames", "checkpoint_interval_s", "threads", "rebalance_imbalance")
 SUMMARY = "summary.json"
 #: relative tolerance of "the run has reached t_end" and of "a frame time has been reached"
 _TIME_TOL = 1e-12
@@ -168,6 +168,8 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
     if estimate_size is not None:
         check_memory(estimate_size(config), definition.resolution_text(config))
     case = (build_case or definition.build)(config)
+    body = case.problem.material_points
+    check_ranks(ranks.size, len(body) - int(np.count_nonzero(body.discarded)))
     run_dir = _on_root(ranks, lambda: open_run_dir(out_dir, overwrite=overwrite,
                                                    outputs=run_outputs(case.name)))
     with _entered(run_dir), _rank_directory(ranks, Path(out_dir)) as out:
@@ -417,6 +419,9 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
                     next_frame += 1
                     _checkpoint(sim, out, accounting, config)
                     last_checkpoint = wall_clock.perf_counter()
+                    if sim.rebalance(config["run"]["rebalance_imbalance"]):
+                        log.info("re-balanced the ranks at t = %.6e s (step %d)", sim.time,
+                                 sim.step_count)
                 else:
                     # rank 0's clock and signals decide for every rank (checkpoints gather)
                     due, stop.signal_name = ranks.bcast((
@@ -454,6 +459,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         mp = sim.gathered_material_points()  # the whole body on rank 0
     if status == "finished":
         velocity = sim.gathered(velocity)
+    totals["peak_rss_mb_per_rank"] = ranks.gather(_peak_rss_mb())
     if not ranks.is_root:  # rank 0 analyses and writes the end of the run
         return {"status": status, "rank": ranks.rank}
     end = RunEnd(status=status, material_points=mp, out=out)
@@ -500,6 +506,15 @@ class _Accounting:
                 "epsilon_list_builds": (None if erosion is None else
                                         (self.base["epsilon_list_builds"] or 0)
                                         + erosion.neighbours.builds)}
+
+
+def _peak_rss_mb() -> float | None:
+    """The peak resident memory of this process so far [MB] (None where it is not known)."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
 
 
 def _progress_bar(enabled: bool, t_end: float, t_start: float):
@@ -555,7 +570,12 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
         "n_nodes": len(sim.nodes), "n_material_points": n_points,
         "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": wall,
         "mp_steps_per_s": n_points * sim.step_count / wall if wall > 0 else None,
-        "threads": sim.threads, "mpi_ranks": sim.ranks.size, "pyotm_version": __version__,
+        "threads": sim.threads, "mpi_ranks": sim.ranks.size,
+        "mpi_payload_bytes_per_step": (sim.ranks.payload_bytes / sim.steps_here
+                                       if sim.ranks.size > 1 and sim.steps_here else None),
+        "mpi_rebalances": sim.rebalances,
+        "peak_rss_mb_per_rank": totals.get("peak_rss_mb_per_rank"),
+        "pyotm_version": __version__,
         "phase_seconds": totals["phase_seconds"],
         "neighbour_list_builds": totals["neighbour_list_builds"],
         "neighbour_list_checks": totals["neighbour_list_checks"],

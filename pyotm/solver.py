@@ -18,7 +18,8 @@ import numpy as np
 
 from . import _kernels, assembly, maxent
 from ._threads import using_threads
-from .distributed import GlobalPoints, Partition, Ranks, gathered_points, owned_points
+from .distributed import (GlobalPoints, Partition, Ranks, everywhere_points, gathered_points,
+                          owned_points)
 from .erosion import unconnected_failed
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
@@ -154,6 +155,8 @@ class Simulation:
         self.timings: dict[str, float] = defaultdict(float)
         self.light_loads_spread = 0  # loads moved off nodes too light to carry them
         self._dt = 0.0  # the step under way (none between steps)
+        self.steps_here = 0  # steps of this process (a resumed run's count starts again)
+        self.rebalances = 0  # decompositions made again during the run (rebalance)
         self._make_point_work_arrays()
         stretch_squared = np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))
         mp.stretch_min[...] = np.sqrt(stretch_squared[:, 0])
@@ -182,6 +185,28 @@ class Simulation:
         self.partition = Partition(self.ranks, body.x, ~body.discarded)
         self.global_points = GlobalPoints.of(body)
         self.problem.material_points = owned_points(body, self.partition.owned)
+
+    def rebalance(self, imbalance: float) -> bool:
+        """Split the body between the ranks again when the live points have drifted: when the
+        busiest rank holds more than ``(1 + imbalance)`` times the mean of the ranks' live
+        points (points are discarded where the body erodes, so the work moves). Every rank
+        must call it; returns whether it did. Done as :meth:`restore` from the state in
+        memory, which every rank then holds whole for a moment: the steps that follow are
+        those the state gives, whatever the split (to round-off, the order of the nodal sums).
+        """
+        if not self.distributed:
+            return False
+        live = self.ranks.concatenate(np.array([np.count_nonzero(~self.discarded)]))
+        if not live.max() > (1.0 + imbalance) * live.mean():
+            return False
+        body = everywhere_points(self.material_points, self.partition)
+        state = self.solver_state()
+        self.shape = None  # this rank's rows: restore makes those of its new points
+        self._buffers = self._metric = self._lam_last = self._lumped = None
+        self.neighbourhoods.release()
+        self.restore(self.nodes, body, self.time, self.step_count, state)
+        self.rebalances += 1
+        return True
 
     @property
     def distributed(self) -> bool:
@@ -270,6 +295,7 @@ class Simulation:
         self._dt = 0.0
         self.state.time += dt
         self.state.step += 1
+        self.steps_here += 1
         self.state.dt_previous = dt
         return dt
 

@@ -127,6 +127,25 @@ def test_a_checkpoint_of_two_ranks_resumes_on_one_and_on_four(one_rank, tmp_path
 
 
 @needs_mpi
+def test_re_balancing_during_the_run_keeps_the_answer(one_rank, tmp_path):
+    """``[run] rebalance_imbalance = 0``: the points are split again at every frame where the
+    ranks' live points differ at all (on the tiny cap to 10 us: once, at 1 us, where the first
+    split's cut had left the ranks one point apart); the tables of one rank to RTOL all the
+    same."""
+    import json
+
+    config = tmp_path / "rebalance.toml"
+    config.write_text("[run]\nrebalance_imbalance = 0.0\nframes = 10\n")
+    out = tmp_path / "run"
+    done = _run(2, "run", "cap", "--resolution", "tiny", "--t-end", str(T_END_US), "--quiet",
+                "--config", str(config), "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mpi_rebalances"] >= 1, summary["mpi_rebalances"]
+    _assert_same_run(one_rank, out)
+
+
+@needs_mpi
 def test_bad_input_on_two_ranks_is_one_line_from_rank_0_and_exit_2_everywhere(tmp_path):
     out = tmp_path / "run"
     done = _run(2, "run", "cap", "--resolution", "nonsense", "--quiet", "--out", str(out))
