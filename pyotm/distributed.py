@@ -113,6 +113,21 @@ class Ranks:
         self.payload_bytes += whole.nbytes
         return whole
 
+    def cores_per_rank(self) -> int:
+        """The cores of this machine shared among the ranks running on it (at least 1)."""
+        import os
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cores = os.cpu_count() or 1
+        on_this_machine = 1
+        if self.comm is not None:
+            from mpi4py import MPI
+            local = self.comm.Split_type(MPI.COMM_TYPE_SHARED)
+            on_this_machine = local.Get_size()
+            local.Free()
+        return max(1, cores // on_this_machine)
+
     def gather(self, value) -> list | None:
         """Every rank's ``value`` in a list on rank 0 (None on the others)."""
         return [value] if self.comm is None else self.comm.gather(value, root=0)

@@ -131,6 +131,7 @@ class EpsilonNeighbours:
         self.checks = 0
         self._x_reference: np.ndarray | None = None
         self._covered = 0.0  # the list holds every pair within this distance at _x_reference
+        self._rows = None  # the points whose rows it holds (None: every intact point)
         self.indptr = self.indices = None
         self.checked_list = None  # the indices array that Eigenerosion last validated
 
@@ -139,7 +140,8 @@ class EpsilonNeighbours:
         self.indptr = self.indices = self.checked_list = self._x_reference = None
         self._covered = 0.0
 
-    def update(self, x: np.ndarray, intact=None, needed=None) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, x: np.ndarray, intact=None, needed=None, rows=None
+               ) -> tuple[np.ndarray, np.ndarray]:
         """CSR candidate list (indptr (M+1,), indices (nnz,), np.intc) valid at positions ``x``.
 
         ``intact`` (M,) bool, optional: only these points need neighbours (eq. 3 ignores failed
@@ -149,32 +151,44 @@ class EpsilonNeighbours:
         complete now; the local bound is taken at them alone (the targets are every intact
         point), so the other rows may lack pairs after this call. The list itself, and its
         reference after an exact check or a build, are complete for every intact point.
+        ``rows`` (M,) bool, optional: the list holds the rows of these points only (a rank's
+        own in a distributed run), the others are empty; their targets are still every intact
+        point. A call with other ``rows`` than the list's builds it again.
         """
         x = _positions("x", x)
         intact = np.ones(len(x), dtype=bool) if intact is None else np.asarray(intact, dtype=bool)
         needed = intact if needed is None else intact & np.asarray(needed, dtype=bool)
-        if self._x_reference is None or self._x_reference.shape != x.shape:
-            self._build(x, intact)
+        if rows is not None:
+            needed = needed & rows
+        if (self._x_reference is None or self._x_reference.shape != x.shape
+                or not _same_rows(self._rows, rows)):
+            self._build(x, intact, rows)
         elif not self._within_bound(x, intact, needed):
             radius = self.epsilon + 0.5 * self.skin
             if self._complete(x, intact, radius):
                 self._x_reference, self._covered = x.copy(), radius
                 self.checks += 1
             else:
-                self._build(x, intact)
+                self._build(x, intact, rows)
         return self.indptr, self.indices
 
     def _cells(self, x: np.ndarray, keep: np.ndarray, radius: float) -> CellList:
         return CellList(x[keep], CELL_FRACTION * radius, ids=keep)
 
-    def _build(self, x: np.ndarray, intact: np.ndarray) -> None:
+    def _visit(self, cells: CellList) -> np.ndarray:
+        """The points whose rows the list holds, in the cells' order."""
+        order = cells.order
+        return order if self._rows is None else order[self._rows[order]]
+
+    def _build(self, x: np.ndarray, intact: np.ndarray, rows=None) -> None:
         keep = np.flatnonzero(intact)
         radius = self.epsilon + self.skin
         self.indptr = self.indices = self.checked_list = None  # released before the new list
+        self._rows = None if rows is None else np.array(rows, dtype=bool)
         if len(keep):
             cells = self._cells(x, keep, radius)  # its order: the intact points by cell
             self.indptr, self.indices = within_radius(cells, x, np.full(len(x), radius),
-                                                      exclude_self=True, visit=cells.order)
+                                                      exclude_self=True, visit=self._visit(cells))
         else:
             self.indptr = np.zeros(len(x) + 1, dtype=np.intc)
             self.indices = np.zeros(0, dtype=np.intc)
@@ -198,8 +212,14 @@ class EpsilonNeighbours:
             return True
         cells = self._cells(x, keep, radius)
         missing = count_missing(cells, x, x, np.full(len(x), radius), self.indptr, self.indices,
-                                cells.order, ~intact, exclude_self=True)
+                                self._visit(cells), ~intact, exclude_self=True)
         return not np.any(missing)
+
+
+def _same_rows(held, rows) -> bool:
+    if held is None or rows is None:
+        return held is None and rows is None
+    return held is rows or np.array_equal(held, rows)
 
 
 #: rows of a candidate list checked at once by ``energy_release_rate`` (its temporaries: 5 B
@@ -268,7 +288,8 @@ def _rates(x, mass, energy_density, failed, indptr, indices, C, epsilon, threads
 REACH_MARGIN = 1e-12
 
 
-def within_reach(energy_density, failed, indptr, indices, critical_energy_density) -> np.ndarray:
+def within_reach(energy_density, failed, indptr, indices, critical_energy_density,
+                 rows=None) -> np.ndarray:
     """Indices (np.intc, sorted) of the intact points whose G of eq. (3) can reach G_c: those with
     an intact point of ``W >= critical_energy_density`` (``G_c / (C eps)``, with a relative
     margin of ``REACH_MARGIN`` below it for the rounding of the sums) in their epsilon-ball.
@@ -277,10 +298,18 @@ def within_reach(energy_density, failed, indptr, indices, critical_energy_densit
     C eps max W there; a point with no such W in its ball cannot fail on this state. The ball of
     p holds q exactly when the ball of q holds p, so the points within reach are the hot points
     and their rows of the epsilon-list (``indptr``, ``indices``: every intact point within
-    epsilon of each, and more).
+    epsilon of each, and more). ``rows`` (M,) bool, optional: the list holds the rows of these
+    points only (``EpsilonNeighbours.update``), and the points within reach among them are
+    returned: the hot ones and those with a hot point in their own row (the same set, by the
+    symmetry of the balls).
     """
-    hot = np.flatnonzero(~failed & (energy_density >= critical_energy_density
-                                    * (1.0 - REACH_MARGIN))).astype(np.intc)
+    hot_mask = ~failed & (energy_density >= critical_energy_density * (1.0 - REACH_MARGIN))
+    if rows is not None:
+        entry_rows = np.repeat(np.arange(len(failed)), np.diff(indptr))
+        near = hot_mask.copy()
+        near[entry_rows[hot_mask[indices]]] = True
+        return np.flatnonzero(near & rows & ~failed).astype(np.intc)
+    hot = np.flatnonzero(hot_mask).astype(np.intc)
     if not len(hot):
         return hot
     start, stop = indptr[hot], indptr[hot + 1]
@@ -291,10 +320,6 @@ def within_reach(energy_density, failed, indptr, indices, critical_energy_densit
     near[indices[offsets]] = True
     near &= ~failed
     return np.flatnonzero(near).astype(np.intc)
-
-
-def _kept(points: np.ndarray, owned) -> np.ndarray:
-    return points if owned is None else points[owned[points]]
 
 
 class Eigenerosion:
@@ -340,20 +365,18 @@ class Eigenerosion:
         if only_within_reach and nb.checked_list is not None and len(nb.indptr) == len(mass) + 1:
             # the candidates of the hot points in the present list: where its rows are complete
             # (the bound below), they hold every point within reach, and are all that is needed
-            points = _kept(within_reach(energy_density, failed, nb.indptr, nb.indices, level),
-                           owned)
+            points = within_reach(energy_density, failed, nb.indptr, nb.indices, level, owned)
             needed = np.zeros(len(mass), dtype=bool)
             needed[points] = True
         old = nb.indices
-        indptr, indices = nb.update(x, ~failed, needed)
+        indptr, indices = nb.update(x, ~failed, needed, owned if only_within_reach else None)
         if nb.checked_list is not indices:  # a new list: check it once
             _rate_arguments(x, mass, energy_density, failed, indptr, indices, self.C,
                             self.epsilon)
             nb.checked_list = indices
         if only_within_reach:
             if points is None or indices is not old:  # no list before, or a new one
-                points = _kept(within_reach(energy_density, failed, indptr, indices, level),
-                               owned)
+                points = within_reach(energy_density, failed, indptr, indices, level, owned)
             self.last_evaluated = np.zeros(len(mass), dtype=bool)
             self.last_evaluated[points] = True
         else:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import os
 import shutil
 import signal
 import sys
@@ -32,6 +33,7 @@ from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, check_run_dir, cl
                             open_run_dir, output_error, setup_run_log)
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
+from ._threads import using_threads
 from .distributed import Ranks, check_ranks
 from .solver import Simulation
 
@@ -178,13 +180,35 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
                 handle.write(configuration.to_toml(config))
             log.info("pyotm %s: starting %s", __version__, out)
             sim = _simulation(case, config, ranks)
-            return _time_loop(sim, case, config, out, None, progress)
+            with _run_threads(sim):
+                return _time_loop(sim, case, config, out, None, progress)
 
 
 def _simulation(case, config: dict, ranks: Ranks) -> Simulation:
     """The Simulation of ``case`` on ``ranks`` (a UserError, the same on every rank, where the
-    ranks cannot share its points)."""
-    return Simulation(case.problem, threads=config["run"]["threads"], ranks=ranks)
+    ranks cannot share its points), with ``[run] threads`` OpenMP threads; where neither it nor
+    ``OMP_NUM_THREADS`` says how many, the ranks on one machine share its cores
+    (:meth:`~pyotm.distributed.Ranks.cores_per_rank`) instead of each taking all of them."""
+    threads = config["run"]["threads"]
+    if threads is None and ranks.size > 1 and "OMP_NUM_THREADS" not in os.environ:
+        threads = ranks.cores_per_rank()
+    return Simulation(case.problem, threads=threads, ranks=ranks)
+
+
+#: threads of the BLAS under numpy during a run: its calls here are small (dot products of
+#: per-point arrays, 3 x 3 algebra), and OpenBLAS's own pool of a thread per core spins beside
+#: the OpenMP kernels' threads after each call (docs/parallel.md, "Threads")
+BLAS_THREADS = 1
+
+
+@contextlib.contextmanager
+def _run_threads(sim: Simulation):
+    """The run's OpenMP threads for everything it does, between the steps too, and
+    ``BLAS_THREADS`` for the BLAS under numpy (threadpoolctl)."""
+    from threadpoolctl import threadpool_limits
+
+    with using_threads(sim.threads), threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+        yield
 
 
 def _on_root(ranks: Ranks, action):
@@ -270,7 +294,8 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
         del nodes, mp  # the whole body: a distributed run keeps its own points of it
         log.info("resumed at step %d, t = %.6e s (t_end = %.6e s, %d frames)", step, t,
                  config["run"]["t_end_s"], config["run"]["frames"])
-        return _time_loop(sim, case, config, mine, record, progress)
+        with _run_threads(sim):
+            return _time_loop(sim, case, config, mine, record, progress)
 
 
 def _check_same_run(recorded: dict, at_checkpoint: dict | None, out: Path) -> None:

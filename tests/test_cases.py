@@ -95,7 +95,10 @@ class Recorder:
 
     def finish(self, sim, end):
         self.calls.append(("finish", end.status))
-        return {"recorded_steps": sum(c[0] == "after_step" for c in self.calls)}
+        from threadpoolctl import threadpool_info
+        return {"recorded_steps": sum(c[0] == "after_step" for c in self.calls),
+                "blas_threads": sorted({p["num_threads"] for p in threadpool_info()
+                                        if p["user_api"] == "blas"})}
 
 
 def test_the_time_loop_runs_the_observers_of_a_case(tmp_path):
@@ -128,7 +131,9 @@ def test_the_time_loop_runs_the_observers_of_a_case(tmp_path):
     assert steps >= 2
     assert recorder.calls == [("start", None), *(("after_step", k) for k in range(1, steps + 1)),
                               ("close",), ("finish", "finished")]
-    assert json.loads((tmp_path / "run" / "summary.json").read_text())["recorded_steps"] == steps
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["recorded_steps"] == steps
+    assert summary["blas_threads"] == [1]  # the run limits numpy's BLAS (run.BLAS_THREADS)
 
 
 def test_the_launch_is_read_from_the_launchers_variables():

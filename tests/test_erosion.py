@@ -11,7 +11,7 @@ from scipy.spatial import cKDTree
 import reference_erosion as ref
 from pyotm import _kernels
 from pyotm.erosion import (C_3D, Eigenerosion, EpsilonNeighbours, discarded_points,
-                           energy_release_rate, mass_budget)
+                           energy_release_rate, mass_budget, within_reach)
 from pyotm.state import MaterialPoints
 
 E, G_C, RHO = 193e9, 28_000.0, 8000.0  # 304L, Table 1
@@ -424,6 +424,54 @@ def test_the_points_within_reach_fail_exactly_as_the_full_evaluation(seed, hot_r
     assert np.array_equal(g_near[evaluated], g_all[evaluated])
     assert np.all(g_all[~evaluated & ~failed] < G_C) and not g_near[~evaluated].any()
     assert not evaluated[failed].any()
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), hot_radius=st.floats(0.0, 5e-3),
+       failed_fraction=st.floats(0.0, 0.5), ranks=st.integers(2, 4))
+def test_the_ranks_owned_rows_fail_the_points_of_one_process(seed, hot_radius, failed_fraction,
+                                                              ranks):
+    """A distributed run's ranks each hold the epsilon-list rows of their own points and
+    evaluate G there (``update(owned=...)``): every rank's list rows are the whole list's, the
+    others empty; its points within reach are the whole set's among its own; and the ranks'
+    failures together are those of one process, with bitwise the same G, over two steps (the
+    second on the kept lists)."""
+    rng, x, mass, crit, w_star = random_cloud_criterion(seed, 400)
+    m = len(x)
+    part = rng.integers(0, ranks, m)
+    failed = rng.random(m) < failed_fraction
+    rank_criteria = [Eigenerosion(G_C, epsilon=1.5e-3) for _ in range(ranks)]
+    for step in range(2):
+        w = w_star * rng.uniform(0.5, 0.999, m)
+        hot = np.linalg.norm(x - 5e-3, axis=1) < hot_radius
+        w[hot] = w_star * rng.uniform(0.9, 1.5, hot.sum())
+        w[rng.random(m) < 0.05] = w_star
+        mp = MaterialPoints.undeformed(x, mass / RHO, RHO, 1e-3)
+        mp.mass[:] = mass
+        mp.energy_density[:] = np.where(failed, 0.0, w)
+        mp.failed[:] = failed
+        whole = crit.update(mp)
+        g_whole = crit.last_energy_release_rate
+        full_list = crit.neighbours.indptr, crit.neighbours.indices
+        reach = within_reach(mp.energy_density, failed, *full_list, w_star)
+        together = []
+        for r, rank_crit in enumerate(rank_criteria):
+            owned = part == r
+            together.append(rank_crit.update(mp, owned=owned))
+            assert np.all(owned[together[-1]])
+            indptr, indices = rank_crit.neighbours.indptr, rank_crit.neighbours.indices
+            for p in range(m):  # both lists made on the first step, and kept
+                row = indices[indptr[p]:indptr[p + 1]]
+                full = full_list[1][full_list[0][p]:full_list[0][p + 1]]
+                assert np.array_equal(row, full if owned[p] else [])
+            mine = within_reach(mp.energy_density, failed, indptr, indices, w_star, owned)
+            assert np.array_equal(mine, reach[owned[reach]])
+            evaluated = rank_crit.last_evaluated
+            assert np.array_equal(rank_crit.last_energy_release_rate[evaluated],
+                                  g_whole[evaluated])
+        assert np.array_equal(np.sort(np.concatenate(together)), whole)
+        failed = failed.copy()
+        failed[whole] = True
 
 
 @settings(max_examples=15, deadline=None)
