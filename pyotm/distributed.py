@@ -191,14 +191,15 @@ class Partition:
                         [gathered, self.counts * width, self.starts[:-1] * width, MPI.DOUBLE])
         out[self.order] = gathered
 
-    def gather_to_root(self, local: np.ndarray) -> np.ndarray | None:
+    def gather_to_root(self, local: np.ndarray, everywhere: bool = False) -> np.ndarray | None:
         """The per-point array ``local`` of every rank in global order on rank 0 (None on the
-        others)."""
+        others), or with ``everywhere`` on every rank."""
         comm = self.ranks.comm
         if comm is None:
-            return local
-        parts = comm.gather(np.ascontiguousarray(local), root=0)
-        if not self.ranks.is_root:
+            return local.copy() if everywhere else local
+        local = np.ascontiguousarray(local)
+        parts = comm.allgather(local) if everywhere else comm.gather(local, root=0)
+        if parts is None:
             return None
         full = np.empty((self.n_points,) + local.shape[1:], dtype=local.dtype)
         full[self.order] = np.concatenate(parts)
@@ -211,28 +212,18 @@ def owned_points(mp: MaterialPoints, ids: np.ndarray) -> MaterialPoints:
     return MaterialPoints(internal={k: v[ids].copy() for k, v in mp.internal.items()}, **fields)
 
 
-def gathered_points(mp: MaterialPoints, partition: Partition) -> MaterialPoints | None:
-    """The material points of every rank, in global order, on rank 0 (None on the others)."""
-    fields = {name: partition.gather_to_root(getattr(mp, name)) for name in _per_point_fields()}
-    internal = {k: partition.gather_to_root(v) for k, v in sorted(mp.internal.items())}
-    if not partition.ranks.is_root:
+def gathered_points(mp: MaterialPoints, partition: Partition,
+                    everywhere: bool = False) -> MaterialPoints | None:
+    """The material points of every rank, in global order, on rank 0 (None on the others), or
+    with ``everywhere`` on every rank."""
+    def whole(local):
+        return partition.gather_to_root(local, everywhere)
+
+    fields = {name: whole(getattr(mp, name)) for name in _per_point_fields()}
+    internal = {k: whole(v) for k, v in sorted(mp.internal.items())}
+    if not (everywhere or partition.ranks.is_root):
         return None
     return MaterialPoints(internal=internal, **fields)
-
-
-def everywhere_points(mp: MaterialPoints, partition: Partition) -> MaterialPoints:
-    """The material points of every rank, in global order, on every rank."""
-    comm = partition.ranks.comm
-
-    def whole(local):
-        if comm is None:
-            return local.copy()
-        full = np.empty((partition.n_points,) + local.shape[1:], dtype=local.dtype)
-        full[partition.order] = np.concatenate(comm.allgather(np.ascontiguousarray(local)))
-        return full
-
-    return MaterialPoints(internal={k: whole(v) for k, v in sorted(mp.internal.items())},
-                          **{name: whole(getattr(mp, name)) for name in _per_point_fields()})
 
 
 def _per_point_fields() -> tuple[str, ...]:

@@ -18,8 +18,7 @@ import numpy as np
 
 from . import _kernels, assembly, maxent
 from ._threads import using_threads
-from .distributed import (GlobalPoints, Partition, Ranks, everywhere_points, gathered_points,
-                          owned_points)
+from .distributed import GlobalPoints, Partition, Ranks, gathered_points, owned_points
 from .erosion import unconnected_failed
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
@@ -199,7 +198,7 @@ class Simulation:
         live = self.ranks.concatenate(np.array([np.count_nonzero(~self.discarded)]))
         if not live.max() > (1.0 + imbalance) * live.mean():
             return False
-        body = everywhere_points(self.material_points, self.partition)
+        body = gathered_points(self.material_points, self.partition, everywhere=True)
         state = self.solver_state()
         self.shape = None  # this rank's rows: restore makes those of its new points
         self._buffers = self._metric = self._lam_last = self._lumped = None
