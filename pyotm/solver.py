@@ -200,9 +200,7 @@ class Simulation:
             return False
         body = gathered_points(self.material_points, self.partition, everywhere=True)
         state = self.solver_state()
-        self.shape = None  # this rank's rows: restore makes those of its new points
-        self._buffers = self._metric = self._lam_last = self._lumped = None
-        self.neighbourhoods.release()
+        self._release_rows()  # this rank's: restore makes those of its new points
         self.restore(self.nodes, body, self.time, self.step_count, state)
         self.rebalances += 1
         return True
@@ -215,10 +213,6 @@ class Simulation:
     def global_ids(self, local: np.ndarray) -> np.ndarray:
         """The indices in the whole body of this rank's material points ``local``."""
         return self.partition.owned[local] if self.distributed else np.asarray(local)
-
-    def _global_id(self, p: int) -> int:
-        """The index in the whole body of this rank's material point ``p``."""
-        return int(self.partition.owned[p]) if self.distributed else int(p)
 
     def _failed_everywhere(self) -> np.ndarray:
         """(M,) bool: the failed points of the whole body (the tractions' facets read them)."""
@@ -444,9 +438,10 @@ class Simulation:
             bad = ~(self._jacobian > 0) & ~mp.failed
             if np.any(bad):
                 p = int(np.flatnonzero(bad)[0])
-                raise SimulationError(f"material point {self._global_id(p)} inverted: det(dF) = "
+                body_id = int(self.global_ids(p))
+                raise SimulationError(f"material point {body_id} inverted: det(dF) = "
                                       f"{self._jacobian[p]:.3e}", step=self.step_count,
-                                      time=self.time, point=self._global_id(p))
+                                      time=self.time, point=body_id)
 
     def constitutive_update(self, dt: float) -> None:
         """Line 6: stress, internal state and energy density at the new deformation of the intact
@@ -464,7 +459,7 @@ class Simulation:
             self.internal_work += float(np.dot(mp.volume0, self._work_increment))
             bad = ~np.isfinite(mp.energy_density)
             if np.any(bad):
-                p = self._global_id(int(np.flatnonzero(bad)[0]))
+                p = int(self.global_ids(np.flatnonzero(bad)[0]))
                 raise SimulationError(f"constitutive update of material point {p} gave NaN",
                                       step=self.step_count, time=self.time, point=p)
 
@@ -810,14 +805,19 @@ class Simulation:
         an end-of-run analysis (fragments, the last frame) does not hold them beside its own
         temporaries. The state (``nodes``, ``material_points``, ``state``) is untouched; a
         later :meth:`step` first makes them again as :meth:`restore` does, bitwise the same."""
-        self.shape = None
-        self._buffers = self._metric = self._lam_last = self._lumped = None
-        self._support_size = None
+        self._release_rows()
         self._assembly_work = None
-        self.neighbourhoods.release()
         lists = getattr(self.problem.erosion, "neighbours", None)
         if lists is not None:
             lists.release()
+
+    def _release_rows(self) -> None:
+        """Let go of the per-point work arrays of this rank's points: the shape functions, their
+        buffers and warm-start copies, the nodal lists."""
+        self.shape = None
+        self._buffers = self._metric = self._lam_last = self._lumped = None
+        self._support_size = None
+        self.neighbourhoods.release()
 
     def _remake_work_arrays(self) -> None:
         """The work arrays of :meth:`release_work_arrays` again, from the state."""
