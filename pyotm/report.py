@@ -24,6 +24,7 @@ import numpy as np  # noqa: E402
 from .errors import UserError  # noqa: E402
 from .fragments import REPORTED_MIN_POINTS, radius_statistics  # noqa: E402
 from .output import rundir  # noqa: E402
+from .output.checkpoint import find_checkpoint  # noqa: E402
 from .output.series import read_csv_series  # noqa: E402
 
 #: the files a report writes in the run directory
@@ -132,7 +133,7 @@ def _make_report(run_dir: Path, summary: dict, velocity, energies) -> Path:
                          f" +- {reference['fragment_radius_std_m'] * 1e3:.2f} mm")
         for n in REPORTED_MIN_POINTS:
             lines.append(_fragment_line(fragments, n))
-    if erosion is not None and (run_dir / "checkpoint.npz").is_file():  # a case with fracture
+    if erosion is not None and find_checkpoint(run_dir) is not None:  # a case with fracture
         lines.append(_render_fragments(run_dir))
     for key in ("eroded_mass_fraction", "discarded_mass_fraction", "n_material_points", "n_steps",
                 "wall_time_s", "mp_steps_per_s"):
@@ -171,7 +172,7 @@ def _render_fragments(run_dir: Path) -> str:
     from .output.checkpoint import load_checkpoint
     from .output.fragments_figure import plot_fragments
 
-    _, mp, t, _, extra = load_checkpoint(run_dir / "checkpoint.npz")
+    _, mp, t, _, extra = load_checkpoint(run_dir)  # checkpoint.npz, or a distributed run's pieces
     labels = find_fragments(mp.x, mp.volume, mp.failed).labels
     plot_fragments(run_dir / "fragments_3d.png", mp.x, mp.volume, labels, mp.failed,
                    mp.discarded, t)

@@ -5,8 +5,10 @@ the :class:`~pyotm.solver.Problem`, its observers, the reference values and the 
 parameters. :func:`run_case` advances it and writes, in the run directory: ``config.toml`` (the
 full effective configuration), ``run.log``, ``energies.csv`` (the energy balance, every case),
 what the case's observers record (:mod:`pyotm.observers`; the cap: ``velocity.csv``,
-``erosion.csv``, ``fragments.csv``), frames (``frames/*.vtu`` + ``<case>.pvd``),
-``checkpoint.npz``, ``summary.json`` and the plots of :mod:`pyotm.report`.
+``erosion.csv``, ``fragments.csv``), frames (``frames/*.vtu`` + ``<case>.pvd``; on several
+ranks a ``.vtu`` piece per rank and a ``.pvtu``), ``checkpoint.npz`` (on several ranks a piece
+per rank and the manifest ``checkpoint.json``), ``summary.json`` and the plots of
+:mod:`pyotm.report`.
 """
 
 from __future__ import annotations
@@ -28,9 +30,11 @@ import numpy as np
 from . import __version__, config as configuration, report
 from .errors import SimulationError, UserError
 from .observers import EnergyBalance, RunEnd
-from .output.checkpoint import load_checkpoint, save_checkpoint
+from .output.checkpoint import (CHECKPOINT, MANIFEST as CHECKPOINT_MANIFEST, PIECES_DIR,
+                                find_checkpoint, load_checkpoint, remove_distributed_checkpoint,
+                                save_checkpoint, save_distributed_checkpoint)
 from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, check_run_dir, close_run_log,
-                            open_run_dir, output_error, setup_run_log)
+                            on_ranks, open_run_dir, output_error, setup_run_log)
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
 from ._threads import using_threads
@@ -39,7 +43,6 @@ from .solver import Simulation
 
 log = logging.getLogger("pyotm.run")
 
-CHECKPOINT = "checkpoint.npz"
 CONFIG = "config.toml"
 #: the checkpoint's ``extra`` entry of the run record: configuration and accounting
 RUN_RECORD = "run_record"
@@ -57,9 +60,10 @@ def run_outputs(case_name: str) -> tuple[str, ...]:
     writes; a new run refuses to start where one of them exists and is not pyotm's."""
     from .cases import get_case
 
-    return (CONFIG, RUN_LOG, CHECKPOINT, SUMMARY, *EnergyBalance.outputs,
-            *get_case(case_name).outputs, f"{case_name}.pvd", *report.OUTPUTS,
-            f"{FRAMES_DIR}/{case_name}_mp_*.vtu", f"{FRAMES_DIR}/{case_name}_nodes_*.vtu")
+    return (CONFIG, RUN_LOG, CHECKPOINT, CHECKPOINT_MANIFEST, f"{PIECES_DIR}/*/*.npz", SUMMARY,
+            *EnergyBalance.outputs, *get_case(case_name).outputs, f"{case_name}.pvd",
+            *report.OUTPUTS, f"{FRAMES_DIR}/{case_name}_mp_*.vtu",
+            f"{FRAMES_DIR}/{case_name}_mp_*.pvtu", f"{FRAMES_DIR}/{case_name}_nodes_*.vtu")
 
 
 # ------------------------------------------------------------------------------ memory guard
@@ -153,11 +157,13 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
     (the summary is returned with ``"resumed": "already finished"``).
 
     ``ranks``: the MPI ranks of a distributed run (:class:`~pyotm.distributed.Ranks`; default
-    one). Every rank builds the case and takes its share of the material points; rank 0 alone
-    writes the run directory (the frames and checkpoints whole, gathered from every rank), the
-    others write what their observers record into a temporary directory of their own, which
-    goes at the end. Every rank raises the same UserError; rank 0 returns the summary, the
-    others ``{"status": ..., "rank": r}``.
+    one). Every rank builds the case and takes its share of the material points; rank 0
+    writes the run directory, but for the pieces of the frames and checkpoints, which every
+    rank writes of its own points (:class:`~pyotm.output.vtk.FrameWriter`,
+    :func:`~pyotm.output.checkpoint.save_distributed_checkpoint`); the others write what their
+    observers record into a temporary directory of their own, which goes at the end. Every
+    rank raises the same UserError; rank 0 returns the summary, the others
+    ``{"status": ..., "rank": r}``.
     """
     from .cases import get_case
 
@@ -181,7 +187,8 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
             log.info("pyotm %s: starting %s", __version__, out)
             sim = _simulation(case, config, ranks)
             with _run_threads(sim):
-                return _time_loop(sim, case, config, out, None, progress)
+                return _time_loop(sim, case, config, out, None, progress,
+                                  run_dir=Path(out_dir).absolute())
 
 
 def _simulation(case, config: dict, ranks: Ranks) -> Simulation:
@@ -212,20 +219,9 @@ def _run_threads(sim: Simulation):
 
 
 def _on_root(ranks: Ranks, action):
-    """``action()`` on rank 0 (its result there, None elsewhere); a UserError it raises is
-    raised on every rank, so that all stop with the same message."""
-    result, message = None, None
-    if ranks.is_root:
-        try:
-            result = action()
-        except UserError as error:
-            if ranks.size == 1:
-                raise
-            message = str(error)
-    message = ranks.bcast(message)
-    if message is not None:
-        raise UserError(message)
-    return result
+    """``action()`` on rank 0 (its result there, None elsewhere); a UserError (or an OSError) it
+    raises is raised on every rank, so that all stop with the same message."""
+    return on_ranks(ranks, action, root_only=True)
 
 
 def _entered(run_dir):
@@ -252,15 +248,17 @@ def _rank_directory(ranks: Ranks, out: Path):
 
 def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks) -> dict:
     out = out.absolute()
-    for name in (CONFIG, CHECKPOINT):
-        if not (out / name).is_file():
-            raise UserError(f"cannot resume: {out / name} does not exist")
+    if not (out / CONFIG).is_file():
+        raise UserError(f"cannot resume: {out / CONFIG} does not exist")
+    checkpoint = find_checkpoint(out)  # checkpoint.npz, or the manifest of a distributed run's
+    if checkpoint is None:
+        raise UserError(f"cannot resume: {out / CHECKPOINT} does not exist")
     recorded = configuration.validate(configuration.load_toml(out / CONFIG))
     run_dir = _on_root(ranks, lambda: open_run_dir(out, resume=True,
                                                    outputs=run_outputs(recorded["case"]["name"])))
     with _entered(run_dir), _rank_directory(ranks, out) as mine, \
             _logged_errors(mine, setup=True):
-        nodes, mp, t, step, extra = load_checkpoint(out / CHECKPOINT)
+        nodes, mp, t, step, extra = load_checkpoint(checkpoint)  # the whole body, any R
         record = extra.pop(RUN_RECORD, None) or {}
         _check_same_run(recorded, record.get("config"), out)
         config = _resumed_config(recorded, overrides, t)
@@ -281,7 +279,7 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
         from .cases import get_case
         case = (build_case or get_case(config["case"]["name"]).build)(config)
         if (len(nodes), len(mp)) != (len(case.problem.nodes), len(case.problem.material_points)):
-            raise UserError(f"checkpoint {out / CHECKPOINT} holds {len(nodes)} nodes and {len(mp)} "
+            raise UserError(f"checkpoint {checkpoint} holds {len(nodes)} nodes and {len(mp)} "
                             f"material points, but {out / CONFIG} makes {len(case.problem.nodes)} "
                             f"and {len(case.problem.material_points)}: config.toml was changed "
                             f"after the run started")
@@ -295,7 +293,7 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
         log.info("resumed at step %d, t = %.6e s (t_end = %.6e s, %d frames)", step, t,
                  config["run"]["t_end_s"], config["run"]["frames"])
         with _run_threads(sim):
-            return _time_loop(sim, case, config, mine, record, progress)
+            return _time_loop(sim, case, config, mine, record, progress, run_dir=out)
 
 
 def _check_same_run(recorded: dict, at_checkpoint: dict | None, out: Path) -> None:
@@ -401,10 +399,12 @@ class _StopRequest:
 
 
 def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | None,
-               progress: bool) -> dict:
+               progress: bool, run_dir: Path) -> dict:
     """Advance ``sim`` to t_end with its outputs; ``record`` is the run record of the checkpoint
     it was restored from (None: a new run at t = 0). The energy balance and the case's observers
-    record every step (:mod:`pyotm.observers`); frames and checkpoints are written here."""
+    record every step (:mod:`pyotm.observers`) into ``out``, this rank's directory; frames and
+    checkpoints are written here, into the run directory ``run_dir`` (on every rank: a
+    distributed run's ranks write their pieces of them)."""
     resumed = record is not None
     t_end = config["run"]["t_end_s"]
     frame_times = np.linspace(0.0, t_end, config["run"]["frames"] + 1)
@@ -413,9 +413,9 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     # the last frame (with the fragments) is written after the final checkpoint: a resume from
     # that checkpoint writes it again
     ranks = sim.ranks
-    frames = FrameWriter(out, case.name, resume_from=None if start_time is None else
+    frames = FrameWriter(run_dir, case.name, resume_from=None if start_time is None else
                          (np.nextafter(start_time, -1.0) if _reached(start_time, config)
-                          else start_time)) if ranks.is_root else None
+                          else start_time), ranks=ranks)
     next_frame = (int(np.count_nonzero(frame_times * (1 - _TIME_TOL) <= sim.time))
                   if resumed else 0)
     accounting = _Accounting(sim, record)
@@ -431,7 +431,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
             if not resumed:
                 _write_frame(sim, case, frames)
                 next_frame = 1
-                _checkpoint(sim, out, accounting, config)
+                _checkpoint(sim, run_dir, accounting, config)
             while sim.time < t_end * (1 - _TIME_TOL):
                 t_before = sim.time
                 sim.step()
@@ -442,7 +442,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
                     if sim.time < t_end * (1 - _TIME_TOL):  # the last frame comes below
                         _write_frame(sim, case, frames)
                     next_frame += 1
-                    _checkpoint(sim, out, accounting, config)
+                    _checkpoint(sim, run_dir, accounting, config)
                     last_checkpoint = wall_clock.perf_counter()
                     if sim.rebalance(config["run"]["rebalance_imbalance"]):
                         log.info("re-balanced the ranks at t = %.6e s (step %d)", sim.time,
@@ -454,7 +454,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
                         > config["run"]["checkpoint_interval_s"] or bool(stop.signal_name),
                         stop.signal_name))
                     if due:
-                        _checkpoint(sim, out, accounting, config)
+                        _checkpoint(sim, run_dir, accounting, config)
                         last_checkpoint = wall_clock.perf_counter()
                 if stop.signal_name and sim.time < t_end * (1 - _TIME_TOL):
                     raise Interrupted(stop.signal_name, out, sim.time, sim.step_count, True)
@@ -479,7 +479,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     velocity = _point_velocity(sim) if status == "finished" else None  # the last frame's
     sim.release_work_arrays()  # the analysis below does not need them beside its temporaries
     if status == "failed":  # the state in memory is the broken one: use the last good one
-        _, mp, _, _, _ = load_checkpoint(out / CHECKPOINT)
+        _, mp, _, _, _ = load_checkpoint(run_dir)
     else:
         mp = sim.gathered_material_points()  # the whole body on rank 0
     if status == "finished":
@@ -552,31 +552,49 @@ def _point_velocity(sim: Simulation) -> np.ndarray:
     return interpolate_to_points(sim.shape, sim.nodes.v)
 
 
-def _write_frame(sim: Simulation, case, frames: FrameWriter | None, velocity=None,
+def _write_frame(sim: Simulation, case, frames: FrameWriter, velocity=None,
                  material_points=None, **extra_fields) -> None:
-    """A frame of the current state; ``velocity (M, 3)`` and ``material_points``: the points'
-    velocities and the points of the whole body, given where they were taken before the shape
-    functions were released. A distributed run gathers them to rank 0, which writes the frame
-    (``frames`` None on the others, which call this only to send their points)."""
+    """A frame of the current state, written by every rank: each its own points' piece (one
+    process: the whole frame). ``material_points``, ``velocity (M, 3)`` and ``extra_fields``:
+    the whole body, its velocities and per-point fields, held by rank 0 alone (the last frame,
+    with the fragments it labels, after the shape functions were released), which rank 0 then
+    writes, in the ranks' pieces of a distributed run."""
     if material_points is None:
-        velocity = sim.gathered(_point_velocity(sim) if velocity is None else velocity)
-        material_points = sim.gathered_material_points()
-    if frames is None:
+        mp = sim.material_points
+        fields = material_point_fields(mp, velocity=_point_velocity(sim) if velocity is None
+                                       else velocity)
+        fields.update(extra_fields)
+        frames.write(sim.time, mp, fields, sim.nodes, node_fields(sim.nodes),
+                     global_ids=sim.global_ids(np.arange(len(mp))))
         return
     fields = material_point_fields(material_points, velocity=velocity)
     fields.update(extra_fields)
-    frames.write(sim.time, material_points, fields, sim.nodes, node_fields(sim.nodes))
+    if not sim.distributed:
+        frames.write(sim.time, material_points, fields, sim.nodes, node_fields(sim.nodes))
+        return
+    partition = sim.partition  # rank r's points: order[starts[r]:starts[r + 1]]
+    pieces = [partition.order[partition.starts[r]:partition.starts[r + 1]]
+              for r in range(sim.ranks.size)]
+    frames.write_gathered(sim.time, material_points, fields, pieces, sim.nodes,
+                          node_fields(sim.nodes))
 
 
-def _checkpoint(sim: Simulation, out: Path, accounting: _Accounting, config: dict) -> None:
+def _checkpoint(sim: Simulation, run_dir: Path, accounting: _Accounting, config: dict) -> None:
     """The state after the last step, with the run record: the configuration it was computed
-    with and the run's accounting up to now."""
+    with and the run's accounting up to now. Every rank calls it: a distributed run's ranks
+    save their own points (with their ids in the body, from which any number of ranks resumes
+    it), rank 0 the nodes, the scalars and the manifest; one process ``checkpoint.npz``. Each
+    form removes the other's (the run was resumed on another number of ranks)."""
     record = {"config": config, **accounting.totals()}
-    state, material_points = sim.solver_state(), sim.gathered_material_points()
-    if sim.ranks.is_root:  # the whole body, gathered from every rank: any number resumes it
-        save_checkpoint(out / CHECKPOINT, nodes=sim.nodes, material_points=material_points,
-                        time=sim.time, step=sim.step_count,
-                        extra={**state, RUN_RECORD: record})
+    mp = sim.material_points
+    state = {"nodes": sim.nodes, "material_points": mp, "time": sim.time,
+             "step": sim.step_count, "extra": {**sim.solver_state(), RUN_RECORD: record}}
+    if sim.distributed:
+        save_distributed_checkpoint(run_dir, sim.ranks,
+                                    global_ids=sim.global_ids(np.arange(len(mp))), **state)
+    else:
+        save_checkpoint(run_dir / CHECKPOINT, **state)
+        remove_distributed_checkpoint(run_dir)
 
 
 def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:

@@ -86,8 +86,9 @@ def one_rank(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("ranks", [2, 4])
 def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
     """mpiexec -n R pyotm run cap: the witness, erosion, energies and fragment tables of R = 1
-    to RTOL (the steps and fragments equal), written once, by rank 0; ParaView's cap.pvd and
-    the frames as on one rank; the summary says R."""
+    to RTOL (the steps and fragments equal), written once, by rank 0; the frames of the one
+    rank, the points' as a piece per rank and a .pvtu (their contents:
+    tests/test_distributed_output.py); the summary says R."""
     import json
 
     out = tmp_path / "run"
@@ -100,12 +101,16 @@ def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
     assert summary["mpi_ranks"] == ranks and reference["mpi_ranks"] == 1
     for key in ("n_steps", "n_fragments", "n_material_points", "n_nodes"):
         assert summary[key] == reference[key], key
-    assert sorted(p.name for p in (out / "frames").iterdir()) == \
-        sorted(p.name for p in (one_rank / "frames").iterdir())
     import re
+    pieces = [re.sub(r"_mp_(\d+)\.vtu$", rf"_mp_\1{suffix}", p.name)
+              for p in (one_rank / "frames").iterdir() for suffix in
+              ((".pvtu", *(f"_rank{r:04d}.vtu" for r in range(ranks))) if "_mp_" in p.name
+               else (".vtu",))]  # the points' frames as a piece per rank and a .pvtu
+    assert sorted(p.name for p in (out / "frames").iterdir()) == sorted(pieces)
     files, times = ([re.findall(pattern, (d / "cap.pvd").read_text()) for d in (out, one_rank)]
                     for pattern in (r'file="([^"]+)"', r'timestep="([^"]+)"'))
-    assert files[0] == files[1]  # the frames' times: the run's, to round-off
+    assert files[0] == [re.sub(r"_mp_(\d+)\.vtu$", r"_mp_\1.pvtu", f) for f in files[1]]
+    # the frames' times: the run's, to round-off
     np.testing.assert_allclose(np.array(times[0], float), np.array(times[1], float), rtol=RTOL)
 
 

@@ -11,6 +11,21 @@ Layout of the archive (``np.savez``, uncompressed, so arrays round-trip bit for 
 
 The file is first written to a temporary file in the same directory, fsynced and renamed onto
 ``path`` (``atomic_write``): a crash mid-write leaves the previous checkpoint intact.
+
+A run on several MPI ranks writes its checkpoint in pieces (:func:`save_distributed_checkpoint`),
+in a run directory:
+
+- ``checkpoint/S/rank0003.npz`` (every rank): its own material points, ``material_points/``
+  and ``material_points.internal/`` as above, and ``global_ids``, their indices in the body;
+- ``checkpoint/S/nodes.npz`` (rank 0): ``nodes/``, ``extra/`` and the metadata's ``extra``;
+- ``checkpoint.json`` (rank 0, last): the manifest, format, version, ranks, time, step, slot,
+  the number of points and the files, relative to the run directory.
+
+``S`` is one of two slots, ``0`` and ``1``: a checkpoint goes into the slot the manifest does
+not name, and only the manifest's atomic replacement, after every piece is written, makes it
+the checkpoint; a crash before that leaves the previous checkpoint, with its slot, whole.
+:func:`load_checkpoint` of the manifest (or of the run directory) assembles the body from the
+pieces by their global ids, so any number of ranks resumes it.
 """
 
 from __future__ import annotations
@@ -23,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from pyotm.errors import UserError
-from pyotm.output.rundir import atomic_write
+from pyotm.output.rundir import atomic_write, on_ranks, record_output, remove_output
 from pyotm.state import MaterialPoints, Nodes
 
 FORMAT = "pyotm-checkpoint"
@@ -36,6 +51,19 @@ _NODES = "nodes/"
 _MP = "material_points/"
 _INTERNAL = "material_points.internal/"
 _EXTRA = "extra/"
+_GLOBAL_IDS = "global_ids"
+
+#: the checkpoint of a one-process run, in its run directory
+CHECKPOINT = "checkpoint.npz"
+#: the manifest of a distributed run's checkpoint, and the folder of its two slots of pieces
+MANIFEST = "checkpoint.json"
+PIECES_DIR = "checkpoint"
+SLOTS = ("0", "1")
+#: the format of the manifest and of its pieces
+DISTRIBUTED_FORMAT = "pyotm-checkpoint-ranks"
+PIECE_FORMAT = "pyotm-checkpoint-piece"
+DISTRIBUTED_VERSION = 1
+_NODES_PIECE = "nodes.npz"
 
 
 class CheckpointError(UserError):
@@ -49,23 +77,38 @@ def save_checkpoint(path, *, nodes: Nodes, material_points: MaterialPoints, time
     ``extra`` maps names to numpy arrays (stored as arrays) or to JSON-able values (numbers,
     strings, lists, dicts; stored in the metadata).  Returns ``Path(path)``.
     """
-    path = Path(path)
+    arrays, extra_json = _arrays(nodes, material_points, extra)
+    return _save(path, arrays, {"format": FORMAT, "version": VERSION, "time": float(time),
+                                "step": int(step), "extra": extra_json})
+
+
+def _arrays(nodes: Nodes | None, material_points: MaterialPoints | None,
+            extra: dict | None) -> tuple[dict, dict]:
+    """The archive's arrays of ``nodes``, ``material_points`` and the arrays of ``extra``, and
+    the other values of ``extra`` (JSON-able, for the metadata)."""
     arrays = {}
     for prefix, obj in ((_NODES, nodes), (_MP, material_points)):
+        if obj is None:
+            continue
         for f in dataclasses.fields(obj):
             value = getattr(obj, f.name)
             if isinstance(value, np.ndarray):
                 arrays[prefix + f.name] = value
-    for name, value in material_points.internal.items():
-        arrays[_INTERNAL + name] = np.asarray(value)
+    if material_points is not None:
+        for name, value in material_points.internal.items():
+            arrays[_INTERNAL + name] = np.asarray(value)
     extra_json = {}
     for name, value in (extra or {}).items():
         if isinstance(value, np.ndarray):
             arrays[_EXTRA + name] = value
         else:
             extra_json[name] = value.item() if isinstance(value, np.generic) else value
-    meta = {"format": FORMAT, "version": VERSION, "time": float(time), "step": int(step),
-            "extra": extra_json}
+    return arrays, extra_json
+
+
+def _save(path, arrays: dict, meta: dict) -> Path:
+    """``arrays`` and the JSON ``meta`` as an uncompressed ``.npz`` at ``path``, atomically."""
+    path = Path(path)
     try:
         meta_text = json.dumps(meta)
     except TypeError as exc:
@@ -83,25 +126,23 @@ def save_checkpoint(path, *, nodes: Nodes, material_points: MaterialPoints, time
 def load_checkpoint(path):
     """Read a checkpoint: returns ``(nodes, material_points, time, step, extra)``.
 
-    Raises ``CheckpointError`` (a ``UserError``) naming the file if it is missing, truncated,
-    corrupt, or not a pyotm checkpoint of a known version.
+    ``path``: a ``checkpoint.npz``, the ``checkpoint.json`` manifest of a distributed run's
+    pieces (the whole body assembled from them, in its order), or a run directory, whose
+    checkpoint :func:`find_checkpoint` says. Raises ``CheckpointError`` (a ``UserError``)
+    naming the file if it is missing, truncated, corrupt, or not a pyotm checkpoint of a known
+    version (a piece among them, or one of another checkpoint than its manifest's).
     """
     path = Path(path)
+    if path.is_dir():
+        found = find_checkpoint(path)
+        if found is None:
+            raise CheckpointError(f"cannot read checkpoint '{path / CHECKPOINT}': there is no "
+                                  f"checkpoint in {path}")
+        path = found
+    if path.suffix == ".json":
+        return _load_pieces(path)
+    data, meta = _read(path)
     try:
-        with open(path, "rb") as f:
-            magic = f.read(4)
-    except OSError as exc:
-        raise CheckpointError(f"cannot read checkpoint '{path}': {exc.strerror or exc}") from None
-    if magic != b"PK\x03\x04":  # np.load would take other bytes for a pickle or a .npy file
-        raise CheckpointError(f"'{path}' is not a pyotm checkpoint: it is not an .npz (zip) "
-                              f"archive" + (" (the file is empty)" if not magic else ""))
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {name: npz[name] for name in npz.files}  # reads (and CRC-checks) everything
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
-        raise CheckpointError(f"cannot read checkpoint '{path}': {exc}") from exc
-    try:
-        meta = json.loads(str(data.pop(_META)))
         if meta.get("format") != FORMAT or meta.get("version") not in READABLE_VERSIONS:
             raise ValueError(f"format {meta.get('format')!r} version {meta.get('version')!r}, "
                              f"expected {FORMAT!r} version "
@@ -117,6 +158,216 @@ def load_checkpoint(path):
         return nodes, material_points, meta["time"], meta["step"], extra
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"'{path}' is not a valid pyotm checkpoint: {exc!r}") from exc
+
+
+def _read(path: Path) -> tuple[dict, dict]:
+    """The arrays (all read, so CRC-checked) and the metadata of the ``.npz`` ``path``."""
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(4)
+    except OSError as exc:
+        raise CheckpointError(f"cannot read checkpoint '{path}': {exc.strerror or exc}") from None
+    if magic != b"PK\x03\x04":  # np.load would take other bytes for a pickle or a .npy file
+        raise CheckpointError(f"'{path}' is not a pyotm checkpoint: it is not an .npz (zip) "
+                              f"archive" + (" (the file is empty)" if not magic else ""))
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {name: npz[name] for name in npz.files}  # reads (and CRC-checks) everything
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise CheckpointError(f"cannot read checkpoint '{path}': {exc}") from exc
+    try:
+        meta = json.loads(str(data.pop(_META)))
+        if not isinstance(meta, dict):
+            raise ValueError("its metadata is not a JSON object")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"'{path}' is not a valid pyotm checkpoint: {exc!r}") from exc
+    return data, meta
+
+
+# ------------------------------------------------------------------ the checkpoint of a run
+def save_distributed_checkpoint(run_dir, ranks, *, nodes: Nodes,
+                                material_points: MaterialPoints, global_ids, time: float,
+                                step: int, extra: dict | None = None) -> Path:
+    """The checkpoint of a run on several MPI ``ranks`` (a :class:`pyotm.distributed.Ranks`)
+    in the run directory ``run_dir``; every rank calls it. Each rank saves its own
+    ``material_points`` with their ``global_ids`` (indices in the body), rank 0 the ``nodes``
+    and ``extra``, into the slot the manifest does not name; then rank 0 writes the manifest
+    ``checkpoint.json`` and removes the ``checkpoint.npz`` of one process it supersedes (a run
+    resumed on several ranks). Rank 0 records every name in the run directory's manifest
+    before any rank writes it; an error on any rank stops them all before the manifest is
+    replaced (:func:`~pyotm.output.rundir.on_ranks`). Returns the manifest's path, which
+    :func:`load_checkpoint` reads. A one-process run saves ``checkpoint.npz``
+    (:func:`save_checkpoint`) and :func:`remove_distributed_checkpoint`."""
+    run_dir = Path(run_dir)
+    slot = ranks.bcast(on_ranks(ranks, lambda: _prepare_slot(run_dir, ranks.size),
+                                root_only=True))
+    folder = run_dir / PIECES_DIR / slot
+    meta = {"format": PIECE_FORMAT, "version": DISTRIBUTED_VERSION, "time": float(time),
+            "step": int(step), "ranks": ranks.size}
+
+    def save_mine():
+        arrays, _ = _arrays(None, material_points, None)
+        arrays[_GLOBAL_IDS] = np.asarray(global_ids, dtype=np.int64)
+        _save(folder / _piece_name(ranks.rank), arrays, {**meta, "rank": ranks.rank})
+        if ranks.is_root:
+            arrays, extra_json = _arrays(nodes, None, extra)
+            _save(folder / _NODES_PIECE, arrays, {**meta, "rank": None, "extra": extra_json})
+
+    on_ranks(ranks, save_mine)
+    counts = ranks.gather(len(material_points))
+
+    def commit():
+        manifest = {"format": DISTRIBUTED_FORMAT, "version": DISTRIBUTED_VERSION,
+                    "ranks": ranks.size, "time": float(time), "step": int(step), "slot": slot,
+                    "n_points": int(sum(counts)), "points": [int(c) for c in counts],
+                    "nodes": f"{PIECES_DIR}/{slot}/{_NODES_PIECE}",
+                    "pieces": [f"{PIECES_DIR}/{slot}/{_piece_name(r)}" for r in range(ranks.size)]}
+        write_manifest(run_dir / MANIFEST, manifest)
+        remove_output(run_dir / CHECKPOINT)
+
+    on_ranks(ranks, commit, root_only=True)
+    return run_dir / MANIFEST
+
+
+def remove_distributed_checkpoint(run_dir) -> None:
+    """Remove the manifest and the pieces of a distributed checkpoint of ``run_dir`` that pyotm
+    recorded writing, the manifest first: what a run resumed on one process does once its
+    ``checkpoint.npz`` is written, so that the pieces (of an earlier step) are not read."""
+    run_dir = Path(run_dir)
+    if (run_dir / MANIFEST).exists() and remove_output(run_dir / MANIFEST):
+        for piece in sorted((run_dir / PIECES_DIR).glob("*/*.npz")):
+            remove_output(piece)
+
+
+def _piece_name(rank: int) -> str:
+    return f"rank{rank:04d}.npz"
+
+
+def _prepare_slot(run_dir: Path, size: int) -> str:
+    """Rank 0: the slot the manifest does not name, its folder made, and every name the
+    checkpoint of ``size`` ranks writes there recorded; returns the slot."""
+    try:
+        current = json.loads((run_dir / MANIFEST).read_text(encoding="utf-8")).get("slot")
+    except (OSError, ValueError, AttributeError):
+        current = None
+    slot = SLOTS[1] if current == SLOTS[0] else SLOTS[0]
+    folder = run_dir / PIECES_DIR / slot
+    for directory in (folder.parent, folder):
+        record_output(directory, directory=True)
+        directory.mkdir(exist_ok=True)
+    for name in (_NODES_PIECE, *(_piece_name(r) for r in range(size))):
+        record_output(folder / name)
+    record_output(run_dir / MANIFEST)
+    return slot
+
+
+def write_manifest(path, manifest: dict) -> Path:
+    """The manifest ``checkpoint.json`` of a distributed checkpoint, atomically: the step that
+    makes the pieces it names the checkpoint."""
+    with atomic_write(path, "w", encoding="utf-8") as handle:
+        json.dump(manifest, handle, indent=1)
+    return Path(path)
+
+
+def find_checkpoint(run_dir) -> Path | None:
+    """The checkpoint of the run directory ``run_dir`` that a resume reads: ``checkpoint.npz``
+    or the manifest ``checkpoint.json``; where both are there (a run that changed between one
+    process and several ranks, killed before the older one was removed), the one of the later
+    step; None where there is neither."""
+    run_dir = Path(run_dir)
+    found = [p for p in (run_dir / CHECKPOINT, run_dir / MANIFEST) if p.is_file()]
+    if len(found) < 2:
+        return found[0] if found else None
+    steps = [_step_of(p) for p in found]
+    if steps[1] is not None and (steps[0] is None or steps[1] > steps[0]):
+        return found[1]
+    return found[0]
+
+
+def _step_of(path: Path) -> int | None:
+    """The step of the checkpoint ``path`` from its metadata alone; None where it is unreadable."""
+    try:
+        if path.suffix == ".json":
+            return int(json.loads(path.read_text(encoding="utf-8"))["step"])
+        with np.load(path, allow_pickle=False) as npz:
+            return int(json.loads(str(npz[_META]))["step"])
+    except Exception:  # noqa: BLE001 (any fault of the file: the other one is read)
+        return None
+
+
+def _load_pieces(path: Path):
+    """The checkpoint of the manifest ``path``: the nodes and scalars of its nodes file and the
+    whole body, each piece's points put at their global ids."""
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise CheckpointError(f"cannot read checkpoint '{path}': {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise CheckpointError(f"'{path}' is not a valid pyotm checkpoint: {exc}") from None
+    try:
+        if not isinstance(manifest, dict) or manifest.get("format") != DISTRIBUTED_FORMAT \
+                or manifest.get("version") != DISTRIBUTED_VERSION:
+            found = manifest if isinstance(manifest, dict) else {}
+            raise ValueError(f"format {found.get('format')!r} version {found.get('version')!r}, "
+                             f"expected {DISTRIBUTED_FORMAT!r} version {DISTRIBUTED_VERSION}")
+        time, step, n = float(manifest["time"]), int(manifest["step"]), int(manifest["n_points"])
+        pieces = [path.parent / name for name in manifest["pieces"]]
+        if len(pieces) != int(manifest["ranks"]):
+            raise ValueError(f"it names {len(pieces)} pieces for {manifest['ranks']} ranks")
+        nodes_path = path.parent / manifest["nodes"]
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"'{path}' is not a valid pyotm checkpoint: {exc!r}") from None
+
+    def part(file: Path) -> tuple[dict, dict]:
+        data, meta = _read(file)
+        if meta.get("format") != PIECE_FORMAT or meta.get("version") != DISTRIBUTED_VERSION \
+                or meta.get("step") != step or meta.get("time") != time:
+            raise CheckpointError(f"'{file}' is not a piece of the checkpoint of '{path}' (step "
+                                  f"{step}, t = {time!r} s): it holds format "
+                                  f"{meta.get('format')!r}, step {meta.get('step')!r}, t = "
+                                  f"{meta.get('time')!r} s")
+        return data, meta
+
+    data, meta = part(nodes_path)
+    try:
+        nodes = Nodes(**_take(data, _NODES))
+        extra = {**_take(data, _EXTRA), **meta["extra"]}
+        if data:
+            raise ValueError(f"unknown arrays {sorted(data)}")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"'{nodes_path}' is not a valid pyotm checkpoint: {exc!r}") from exc
+    fields, internal, seen = {}, {}, np.zeros(n, dtype=np.int64)
+    for file in pieces:
+        data, _ = part(file)
+        try:
+            ids = data.pop(_GLOBAL_IDS)
+            if ids.ndim != 1 or (len(ids) and (ids.min() < 0 or ids.max() >= n)):
+                raise ValueError(f"its global ids are not indices of the {n} points")
+            for whole, arrays in ((fields, _take(data, _MP)), (internal, _take(data, _INTERNAL))):
+                if whole and arrays.keys() != whole.keys():
+                    raise ValueError(f"it holds the arrays {sorted(arrays)}, the first piece "
+                                     f"{sorted(whole)}")
+                for name, a in arrays.items():
+                    if name not in whole:
+                        whole[name] = np.empty((n,) + a.shape[1:], dtype=a.dtype)
+                    if a.shape[:1] != ids.shape or a.shape[1:] != whole[name].shape[1:] \
+                            or a.dtype != whole[name].dtype:
+                        raise ValueError(f"its array {name!r} has shape {a.shape} and dtype "
+                                         f"{a.dtype} for {len(ids)} points")
+                    whole[name][ids] = a
+            if data:
+                raise ValueError(f"unknown arrays {sorted(data)}")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CheckpointError(f"'{file}' is not a valid pyotm checkpoint: {exc!r}") from exc
+        np.add.at(seen, ids, 1)
+    if not np.all(seen == 1):
+        raise CheckpointError(f"the pieces of '{path}' do not hold each of its {n} material "
+                              f"points once")
+    try:
+        material_points = MaterialPoints(**fields, internal=internal)
+    except TypeError as exc:
+        raise CheckpointError(f"'{path}' is not a valid pyotm checkpoint: {exc!r}") from exc
+    return nodes, material_points, time, step, extra
 
 
 #: the solver's arrays that version 1 kept in ``extra``, and the dataclass that holds each now

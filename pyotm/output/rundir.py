@@ -232,6 +232,57 @@ def record_output(path, directory: bool = False) -> None:
         _ACTIVE.record(path, directory=directory)
 
 
+def remove_output(path) -> bool:
+    """Delete the file ``path`` where the active run directory records it as pyotm's; returns
+    whether it did. A file pyotm has no record of writing (or no active run directory) is kept:
+    it may be the user's. What replaces a stale output (a checkpoint of another form) uses it."""
+    if _ACTIVE is None:
+        return False
+    name = _ACTIVE.relative(path)
+    if name is None or name not in _ACTIVE.names:
+        return False
+    with contextlib.suppress(FileNotFoundError):
+        Path(path).unlink()
+        return True
+    return False
+
+
+def on_ranks(ranks, action, root_only: bool = False):
+    """``action()`` on every MPI rank of ``ranks`` (a :class:`pyotm.distributed.Ranks`; with
+    ``root_only`` on rank 0 alone), with one outcome for all: where it raises a UserError or an
+    OSError on any rank, every rank raises (the rank that failed its own error, the others a
+    UserError with the message of the lowest rank that failed), so that they stop together
+    instead of waiting for the failed one in the next collective. Another exception is raised
+    again where it happened, and the others stop with a UserError naming that rank. Returns
+    the result of ``action`` (None where it did not run). On one rank (``ranks`` None or of
+    size 1) it is ``action()``."""
+    if ranks is None or ranks.size == 1:
+        return action()
+    result, message, error = None, None, None
+    if ranks.is_root or not root_only:
+        try:
+            result = action()
+        except UserError as exc:
+            message, error = str(exc), exc
+        except OSError as exc:
+            message, error = str(output_error(exc)), exc
+        except Exception as exc:  # noqa: BLE001 (a fault of this rank: the others must not wait)
+            message, error = f"MPI rank {ranks.rank} failed: {type(exc).__name__}: {exc}", exc
+    if root_only:
+        first = ranks.bcast(message)
+    else:
+        messages = ranks.gather(message)
+        first = ranks.bcast(None if messages is None else
+                            next((m for m in messages if m is not None), None))
+    if first is not None:
+        if error is not None:
+            if isinstance(error, OSError) and not isinstance(error, UserError):
+                raise output_error(error) from None
+            raise error
+        raise UserError(first)
+    return result
+
+
 def output_error(error: OSError, path=None) -> UserError:
     """A one-line UserError for a file that cannot be written (disk full, read-only, ...)."""
     target = path if path is not None else error.filename

@@ -8,6 +8,10 @@ benchmarks/results/output.md; ``compressor="zlib"`` for readers older than VTK 8
 is written as 9 components in row-major order (xx, xy, xz, yx, ...: the order ParaView expects),
 a bool array as uint8 (0/1).  Arrays are handed to VTK through
 ``numpy_support`` without Python loops and, when already C-contiguous, without copies.
+
+A distributed run writes each frame of its material points as one ``.vtu`` piece per rank and
+a ``.pvtu`` that names them (:class:`FrameWriter` with ``ranks``); :func:`read_frame` reads
+either form back in the order of the whole body.
 """
 
 from __future__ import annotations
@@ -24,14 +28,18 @@ from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkObject, vtkPoints
 from vtkmodules.vtkCommonMisc import vtkErrorCode
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkUnstructuredGrid
 from vtkmodules.vtkIOCore import vtkLZ4DataCompressor, vtkLZMADataCompressor, vtkZLibDataCompressor
-from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridWriter
+from vtkmodules.vtkIOXML import (vtkXMLPUnstructuredGridReader, vtkXMLUnstructuredGridReader,
+                                 vtkXMLUnstructuredGridWriter)
 
 from pyotm.errors import UserError
-from pyotm.output.rundir import FRAMES_DIR, atomic_path, atomic_write, record_output
+from pyotm.output.rundir import FRAMES_DIR, atomic_path, atomic_write, on_ranks, record_output
 from pyotm.state import MaterialPoints, Nodes
 
 COMPRESSORS = {"zlib": vtkZLibDataCompressor, "lz4": vtkLZ4DataCompressor,
                "lzma": vtkLZMADataCompressor}
+#: the point-data array of a frame's piece (a distributed run's) that holds each point's index
+#: in the whole body, by which a reader puts the pieces' points back in the body's order
+GLOBAL_ID = "global_id"
 
 
 def write_material_points(path, mp: MaterialPoints, fields: dict, *, time: float | None = None,
@@ -143,6 +151,91 @@ def _as_point_data(name: str, values, m: int) -> np.ndarray:
     return np.ascontiguousarray(a)
 
 
+def _vtk_type_name(dtype: np.dtype) -> str:
+    """The XML type name of a point-data array of ``dtype`` (as the XML writers name it)."""
+    kind = {"f": "Float", "i": "Int", "u": "UInt"}[dtype.kind]
+    return f"{kind}{8 * dtype.itemsize}"
+
+
+def write_pvtu(path, pieces, fields: dict, *, time: float | None = None) -> Path:
+    """Write the ``.pvtu`` ``path`` that makes one dataset of the ``.vtu`` ``pieces`` (paths;
+    stored relative to ``path``), each written by :func:`write_points` with point data of the
+    names, dtypes and shapes of ``fields`` (one piece's arrays; what a piece holds is not read
+    here). It is the file vtkXMLPUnstructuredGridWriter writes for pieces: ParaView and
+    vtkXMLPUnstructuredGridReader read the pieces one after the other. ``time`` [s] is stored
+    as the field-data array ``TimeValue`` (as in each piece), written exactly (``repr``).
+    Atomic, as every frame."""
+    path = Path(path)
+    root = ET.Element("VTKFile", type="PUnstructuredGrid", version="1.0",
+                      byte_order="LittleEndian", header_type="UInt64")
+    grid = ET.SubElement(root, "PUnstructuredGrid", GhostLevel="0")
+    if time is not None:
+        field_data = ET.SubElement(grid, "FieldData")
+        ET.SubElement(field_data, "DataArray", type="Float64", Name="TimeValue",
+                      NumberOfTuples="1", format="ascii").text = repr(float(time))
+    point_data = ET.SubElement(grid, "PPointData")
+    for name, values in fields.items():
+        a = _as_point_data(name, values, len(values))
+        attributes = {"type": _vtk_type_name(a.dtype), "Name": name}
+        if a.ndim == 2:
+            attributes["NumberOfComponents"] = str(a.shape[1])
+        ET.SubElement(point_data, "PDataArray", attributes)
+    points = ET.SubElement(grid, "PPoints")
+    ET.SubElement(points, "PDataArray", type="Float64", Name="Points", NumberOfComponents="3")
+    for piece in pieces:
+        source = os.path.relpath(Path(piece).absolute(), path.absolute().parent)
+        ET.SubElement(grid, "Piece", Source=Path(source).as_posix())
+    ET.indent(root)
+    with atomic_write(path) as f:
+        ET.ElementTree(root).write(f, encoding="utf-8", xml_declaration=True)
+    return path
+
+
+def pvtu_pieces(path) -> list[Path]:
+    """The piece files a ``.pvtu`` names, as paths beside it."""
+    path = Path(path)
+    return [path.parent / piece.get("Source") for piece in ET.parse(path).getroot().iter("Piece")]
+
+
+def read_frame(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """``(positions (M, 3), point data {name: array})`` of a frame, a ``.vtu`` or the ``.pvtu``
+    of a distributed run's pieces, which comes back in the order of the whole body (by the
+    pieces' :data:`GLOBAL_ID`, which is among the arrays): the same arrays as the ``.vtu`` of
+    a one-process run, in the same order. Tensors come as 9 components, bools as uint8, as VTK
+    holds them. A missing or unreadable file (a piece among them) is a UserError naming it."""
+    path = Path(path)
+    parallel = path.suffix == ".pvtu"
+    try:
+        files = [path, *(pvtu_pieces(path) if parallel else ())]
+    except (OSError, ET.ParseError) as exc:
+        raise UserError(f"cannot read frame '{path}': {exc}") from None
+    for file in files:
+        if not file.is_file():
+            raise UserError(f"cannot read frame '{path}': '{file}' does not exist")
+    reader = vtkXMLPUnstructuredGridReader() if parallel else vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    with quiet_vtk():
+        reader.Update()
+    grid = reader.GetOutput()
+    if reader.GetErrorCode() or grid is None or grid.GetPoints() is None:
+        raise UserError(f"cannot read frame '{path}': VTK could not read it")
+    x = numpy_support.vtk_to_numpy(grid.GetPoints().GetData())
+    data = grid.GetPointData()
+    arrays = {data.GetArrayName(i): numpy_support.vtk_to_numpy(data.GetArray(i))
+              for i in range(data.GetNumberOfArrays())}
+    if parallel:
+        ids = arrays.get(GLOBAL_ID)
+        m = len(x)
+        if ids is None or not np.array_equal(np.sort(ids), np.arange(m)):
+            raise UserError(f"cannot read frame '{path}': its pieces' '{GLOBAL_ID}' arrays are "
+                            f"not the ids 0 to {m - 1} once each")
+        order = np.empty(m, dtype=np.intp)
+        order[ids] = np.arange(m)
+        x = x[order]
+        arrays = {name: values[order] for name, values in arrays.items()}
+    return x, arrays
+
+
 def von_mises_stress(stress: np.ndarray) -> np.ndarray:
     """sqrt(3/2 s:s) of the deviator s of Cauchy stresses ``(M, 3, 3)`` [Pa]."""
     s = stress - np.trace(stress, axis1=1, axis2=2)[:, None, None] / 3.0 * np.eye(3)
@@ -225,28 +318,96 @@ class FrameWriter:
 
     ``resume_from=t`` keeps the frames up to time t in the ``.pvd`` and numbers the next frame
     after them (later files are overwritten).
+
+    ``ranks`` (a :class:`pyotm.distributed.Ranks` of several ranks): the writer of a
+    distributed run, made and used on every rank (collectively). Each rank writes the piece
+    ``frames/NAME_mp_000012_rank0003.vtu`` of its own material points, with their indices in
+    the whole body as the point data :data:`GLOBAL_ID`; rank 0 writes the
+    ``frames/NAME_mp_000012.pvtu`` that names the pieces, the nodes (whole, as on one rank) and
+    the ``.pvd``, which lists the ``.pvtu``. Rank 0 records every name in the run directory's
+    manifest before any rank creates the file. An error on any rank (a full disk) stops every
+    rank with it (:func:`~pyotm.output.rundir.on_ranks`).
     """
 
     def __init__(self, run_dir, name: str, *, resume_from: float | None = None,
-                 compressor: str = "lz4"):
+                 compressor: str = "lz4", ranks=None):
         self.run_dir = Path(run_dir)
         self.name = name
         self.compressor = compressor
+        self.ranks = ranks if ranks is not None and ranks.size > 1 else None
+        self.pvd = None
+        self.frame = on_ranks(self.ranks, lambda: self._open(resume_from), root_only=True)
+        if self.ranks is not None:
+            self.frame = self.ranks.bcast(self.frame)
+
+    def _open(self, resume_from: float | None) -> int:
+        """The frames folder and the ``.pvd`` (rank 0's); returns the number of the next frame."""
         if not (self.run_dir / FRAMES_DIR).is_dir():
             record_output(self.run_dir / FRAMES_DIR, directory=True)
         (self.run_dir / FRAMES_DIR).mkdir(exist_ok=True)
-        self.pvd = PvdSeries(self.run_dir / f"{name}.pvd", resume_from=resume_from)
-        self.frame = len({t for t, _, _ in self.pvd.entries})
+        self.pvd = PvdSeries(self.run_dir / f"{self.name}.pvd", resume_from=resume_from)
+        return len({t for t, _, _ in self.pvd.entries})
+
+    def _file(self, dataset: str, suffix: str = ".vtu", rank: int | None = None) -> Path:
+        piece = "" if rank is None else f"_rank{rank:04d}"
+        return self.run_dir / FRAMES_DIR / f"{self.name}_{dataset}_{self.frame:06d}{piece}{suffix}"
 
     def write(self, time: float, mp: MaterialPoints, mp_fields: dict, nodes: Nodes | None = None,
-              nodes_fields: dict | None = None) -> None:
-        """Write one frame at ``time`` [s] (the nodes too, if given) and update the ``.pvd``."""
-        mp_file = self.run_dir / FRAMES_DIR / f"{self.name}_mp_{self.frame:06d}.vtu"
-        write_material_points(mp_file, mp, mp_fields, time=time, compressor=self.compressor)
-        self.pvd.add(time, "material_points", mp_file)
+              nodes_fields: dict | None = None, *, global_ids=None) -> None:
+        """Write one frame at ``time`` [s] (the nodes too, if given) and update the ``.pvd``.
+        A distributed writer: ``mp`` and ``mp_fields`` are this rank's points and
+        ``global_ids (m,)`` their indices in the whole body; every rank calls it."""
+        if self.ranks is None:
+            mp_file = self._file("mp")
+            write_material_points(mp_file, mp, mp_fields, time=time, compressor=self.compressor)
+            self.pvd.add(time, "material_points", mp_file)
+            self._write_nodes(time, nodes, nodes_fields)
+            self.frame += 1
+            return
+        ranks = self.ranks
+        pieces = [self._file("mp", rank=r) for r in range(ranks.size)]
+        fields = {**mp_fields, GLOBAL_ID: np.asarray(global_ids, dtype=np.int64)}
+        on_ranks(ranks, lambda: self._record(pieces), root_only=True)
+        on_ranks(ranks, lambda: write_material_points(pieces[ranks.rank], mp, fields, time=time,
+                                                      compressor=self.compressor))
+        on_ranks(ranks, lambda: self._index(time, pieces, fields, nodes, nodes_fields),
+                 root_only=True)
+        self.frame += 1
+
+    def write_gathered(self, time: float, mp: MaterialPoints, mp_fields: dict, pieces,
+                       nodes: Nodes | None = None, nodes_fields: dict | None = None) -> None:
+        """Write one frame of the whole body ``mp`` (its fields ``mp_fields``) in the pieces of
+        a distributed writer, on rank 0 alone: ``pieces`` are the global ids of each rank's
+        points (what rank r would write, in its order). The frame a distributed run's rank 0
+        makes of what it holds whole (the last one, with the fragments it labels); on one rank
+        it is :meth:`write`."""
+        if self.ranks is None:
+            self.write(time, mp, mp_fields, nodes, nodes_fields)
+            return
+        files = [self._file("mp", rank=r) for r in range(len(pieces))]
+        self._record(files)
+        for file, ids in zip(files, pieces):
+            ids = np.asarray(ids, dtype=np.int64)
+            fields = {name: np.asarray(values)[ids] for name, values in mp_fields.items()}
+            fields[GLOBAL_ID] = ids
+            write_points(file, mp.x[ids], fields, time=time, compressor=self.compressor)
+        self._index(time, files, fields, nodes, nodes_fields)
+        self.frame += 1
+
+    def _record(self, pieces) -> None:
+        """Rank 0: the names of a distributed frame's files, recorded before any is written."""
+        for file in (self._file("mp", ".pvtu"), *pieces):
+            record_output(file)
+
+    def _index(self, time: float, pieces, fields: dict, nodes, nodes_fields) -> None:
+        """Rank 0: the ``.pvtu`` of the written ``pieces``, the nodes and the ``.pvd``."""
+        pvtu = write_pvtu(self._file("mp", ".pvtu"), pieces, fields, time=time)
+        self.pvd.add(time, "material_points", pvtu)
+        self._write_nodes(time, nodes, nodes_fields)
+
+    def _write_nodes(self, time: float, nodes: Nodes | None, nodes_fields: dict | None) -> None:
         if nodes is not None:
-            nodes_file = self.run_dir / FRAMES_DIR / f"{self.name}_nodes_{self.frame:06d}.vtu"
+            nodes_file = self._file("nodes")
             write_nodes(nodes_file, nodes, nodes_fields if nodes_fields is not None else
                         node_fields(nodes), time=time, compressor=self.compressor)
             self.pvd.add(time, "nodes", nodes_file)
-        self.frame += 1

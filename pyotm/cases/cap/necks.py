@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from ...errors import UserError
-from ...output.vtk import read_pvd
-from .zones import point_data, reference_positions
+from ...output.vtk import read_frame, read_pvd
+from .zones import reference_positions
 
 
 @dataclass
@@ -102,7 +102,7 @@ def circumference_profiles(run_dir, band_m=(0.070, 0.075), bins: int = 360,
     for t, name, file in read_pvd(run_dir / "cap.pvd"):
         if name != "material_points" or not (t_range_s[0] * (1 - 1e-9) <= t <= t_range_s[1] * (1 + 1e-9)):
             continue
-        data = point_data(run_dir / file)
+        data = read_frame(run_dir / file)[1]  # a .vtu, or a distributed run's .pvtu
         if len(data["mass"]) != len(r0):
             raise UserError(f"{file} has {len(data['mass'])} material points; the run has {len(r0)}")
         mass = data["mass"][in_band]

@@ -3,7 +3,8 @@ reference in-plane radius r0 = sqrt(x0^2 + y0^2) of the material points.
 
 The discretisation is rebuilt from the run's ``config.toml`` (it is deterministic; resume relies
 on the same), which gives each material point its reference position; the frames give
-``failed`` and ``mass`` over time and the last frame the ``fragment_id`` of each intact point.
+``failed`` and ``mass`` over time and the last frame the ``fragment_id`` of each intact point
+(a distributed run's ``.pvtu`` frames are read back in the order of the points).
 ``python examples/cap_zones.py RUN_DIR`` prints both tables.
 """
 
@@ -12,14 +13,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from vtkmodules.util.numpy_support import vtk_to_numpy
-from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
 from ... import config as configuration
 from ...errors import UserError
 from ...fragments import REPORTED_MIN_POINTS
 from ...output.series import read_csv_series
-from ...output.vtk import read_pvd
+from ...output.vtk import read_frame, read_pvd
 from .problem import build
 
 #: zone edges [m]: the pulverised centre of the paper (40 % of the mass, r0 < 58 mm) and the ring
@@ -108,12 +107,9 @@ def reference_radius(run_dir) -> np.ndarray:
 
 
 def point_data(path) -> dict[str, np.ndarray]:
-    reader = vtkXMLUnstructuredGridReader()
-    reader.SetFileName(str(path))
-    reader.Update()
-    data = reader.GetOutput().GetPointData()
-    return {data.GetArrayName(i): vtk_to_numpy(data.GetArray(i))
-            for i in range(data.GetNumberOfArrays())}
+    """The point data of the frame ``path`` (a ``.vtu``, or the ``.pvtu`` of a distributed
+    run), in the order of the material points (:func:`pyotm.output.vtk.read_frame`)."""
+    return read_frame(path)[1]
 
 
 def _zones(r0: np.ndarray, edges) -> np.ndarray:
