@@ -233,9 +233,11 @@ def _per_point_fields() -> tuple[str, ...]:
 
 @dataclass
 class GlobalPoints:
-    """What eq. (3) reads of every material point, on every rank: positions ``x (M, 3)`` [m],
-    ``mass (M,)`` [kg], ``energy_density (M,)`` [J/m^3] and ``failed (M,)``; the first and third
-    are gathered every step (:meth:`Partition.gather_all`), the failures as they happen."""
+    """What eq. (3) reads of the material points, indexed as the whole body on every rank:
+    positions ``x (M, 3)`` [m], ``mass (M,)`` [kg], ``energy_density (M,)`` [J/m^3] and
+    ``failed (M,)``. The failures are gathered as they happen; the positions and W are current
+    at this rank's own points and its ghosts (:class:`PointHalo`), and at every point after
+    :meth:`Partition.gather_all`."""
 
     x: np.ndarray
     mass: np.ndarray
@@ -246,3 +248,92 @@ class GlobalPoints:
     def of(cls, mp: MaterialPoints) -> "GlobalPoints":
         return cls(x=mp.x.copy(), mass=mp.mass.copy(), energy_density=mp.energy_density.copy(),
                    failed=mp.failed.copy())
+
+
+#: columns of a ghost's record in :meth:`PointHalo.exchange`: global id, x (3), W
+_GHOST_WIDTH = 5
+
+
+class PointHalo:
+    """The ghost material points of eq. (3) on this rank: the intact points of the other ranks
+    that may lie within ``reach`` [m] of one of this rank's intact points, that is, within
+    ``reach`` of the box that bounds them (a superset, exact: a point within ``reach`` of a
+    point in the box is within ``reach`` of the box). With ``reach`` the radius of the
+    epsilon-list (epsilon plus its skin) these are all the points that the rows of this rank's
+    points can hold, and all that the balls of eq. (3) and the list's displacement bound read.
+
+    :meth:`exchange` sends them every step, positions and W, instead of every point of the body
+    (``MPI_Alltoallv``; the boxes by ``MPI_Allgather``): what moves is the surface layer of
+    each rank's part of the body, ``reach`` thick."""
+
+    def __init__(self, partition: Partition, reach: float):
+        self.partition = partition
+        self.reach = float(reach)
+        self.ghosts = np.zeros(0, dtype=np.intp)  # global ids of the last exchange's ghosts
+
+    def exchange(self, x: np.ndarray, energy_density: np.ndarray, intact: np.ndarray,
+                 body: GlobalPoints) -> np.ndarray:
+        """Write this rank's points (``x (m, 3)``, ``energy_density (m,)``, ``intact (m,)``
+        bool, the owned points in order) and its ghosts' current values into ``body``; return
+        the (M,) bool mask of the points whose values there are current (own and ghosts)."""
+        partition = self.partition
+        ranks, owned = partition.ranks, partition.owned
+        body.x[owned], body.energy_density[owned] = x, energy_density
+        current = partition.owned_mask.copy()
+        if ranks.comm is None:
+            return current
+        from mpi4py import MPI
+        comm, size = ranks.comm, ranks.size
+        live = np.flatnonzero(intact)
+        box = np.empty(6)
+        if len(live):
+            box[:3], box[3:] = x[live].min(axis=0), x[live].max(axis=0)
+        else:
+            box[:3], box[3:] = np.inf, -np.inf
+        boxes = np.empty((size, 6))
+        comm.Allgather(box, boxes)
+        counts = np.zeros(size, dtype=np.int64)
+        records = []
+        for r in range(size):  # in rank order: the order of the send buffer
+            lo, hi = boxes[r, :3] - self.reach, boxes[r, 3:] + self.reach
+            if r == ranks.rank or not len(live) or np.any(lo > hi) \
+                    or np.any(lo > box[3:]) or np.any(hi < box[:3]):
+                continue  # this rank, an empty one, or one whose reach misses all of ours
+            near = live[np.all((x[live] >= lo) & (x[live] <= hi), axis=1)]
+            counts[r] = len(near)
+            records.append(np.column_stack([owned[near].astype(np.float64), x[near],
+                                            energy_density[near]]))
+        send = np.concatenate(records) if records else np.empty((0, _GHOST_WIDTH))
+        received_counts = np.empty(size, dtype=np.int64)
+        comm.Alltoall(counts, received_counts)
+        received = np.empty((int(received_counts.sum()), _GHOST_WIDTH))
+        comm.Alltoallv([send, counts * _GHOST_WIDTH, _starts(counts) * _GHOST_WIDTH, MPI.DOUBLE],
+                       [received, received_counts * _GHOST_WIDTH,
+                        _starts(received_counts) * _GHOST_WIDTH, MPI.DOUBLE])
+        ranks.payload_bytes += boxes.nbytes + received_counts.nbytes + received.nbytes
+        self.ghosts = received[:, 0].astype(np.intp)
+        body.x[self.ghosts], body.energy_density[self.ghosts] = received[:, 1:4], received[:, 4]
+        current[self.ghosts] = True
+        return current
+
+
+def _starts(counts: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+
+
+class ListCollective:
+    """What an epsilon-list split between the ranks needs of them (``EpsilonNeighbours.update``):
+    whether any rank must build or check its list (:meth:`any`), and then every point's current
+    position (:meth:`complete`), so that the reference positions of the list are those of every
+    point, ghost now or later."""
+
+    def __init__(self, partition: Partition, local_x: np.ndarray):
+        self.partition, self.local_x = partition, local_x
+
+    def any(self, flag: bool) -> bool:
+        flags = np.array([int(flag)], dtype=np.intc)
+        self.partition.ranks.any_to_all(flags)
+        return bool(flags[0])
+
+    def complete(self, x: np.ndarray) -> None:
+        self.partition.gather_all(self.local_x, x)

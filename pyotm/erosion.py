@@ -140,7 +140,7 @@ class EpsilonNeighbours:
         self.indptr = self.indices = self.checked_list = self._x_reference = None
         self._covered = 0.0
 
-    def update(self, x: np.ndarray, intact=None, needed=None, rows=None
+    def update(self, x: np.ndarray, intact=None, needed=None, rows=None, collective=None
                ) -> tuple[np.ndarray, np.ndarray]:
         """CSR candidate list (indptr (M+1,), indices (nnz,), np.intc) valid at positions ``x``.
 
@@ -154,16 +154,25 @@ class EpsilonNeighbours:
         ``rows`` (M,) bool, optional: the list holds the rows of these points only (a rank's
         own in a distributed run), the others are empty; their targets are still every intact
         point. A call with other ``rows`` than the list's builds it again.
+        ``collective`` (:class:`pyotm.distributed.ListCollective`), optional, in a distributed
+        run: ``x`` is current only at the ``intact`` points (this rank's and its ghosts'; the
+        others count as failed here); before any rank builds or checks its list, every rank
+        makes the whole of ``x`` current (``collective.complete``), so that the reference
+        positions are every point's, as the bound of a point that becomes a ghost later needs.
         """
         x = _positions("x", x)
         intact = np.ones(len(x), dtype=bool) if intact is None else np.asarray(intact, dtype=bool)
         needed = intact if needed is None else intact & np.asarray(needed, dtype=bool)
         if rows is not None:
             needed = needed & rows
-        if (self._x_reference is None or self._x_reference.shape != x.shape
-                or not _same_rows(self._rows, rows)):
+        build = (self._x_reference is None or self._x_reference.shape != x.shape
+                 or not _same_rows(self._rows, rows))
+        check = not build and not self._within_bound(x, intact, needed)
+        if collective is not None and collective.any(build or check):
+            collective.complete(x)
+        if build:
             self._build(x, intact, rows)
-        elif not self._within_bound(x, intact, needed):
+        elif check:
             radius = self.epsilon + 0.5 * self.skin
             if self._complete(x, intact, radius):
                 self._x_reference, self._covered = x.copy(), radius
@@ -352,12 +361,14 @@ class Eigenerosion:
 
     def energy_release_rate(self, x, mass, energy_density, failed,
                             threads: int | None = None, only_within_reach: bool = False,
-                            owned=None) -> np.ndarray:
+                            owned=None, collective=None) -> np.ndarray:
         """G (M,) [J/m^2] of eq. (3) at positions ``x``, via the reusable neighbour list; with
         ``only_within_reach``, at the points that can reach G_c (:func:`within_reach`) only,
         and zero at the others (whose G is below G_c); ``last_evaluated`` holds which.
         ``owned`` (M,) bool, optional, with ``only_within_reach``: G only at these points (a
-        rank's own in a distributed run, whose others' G other ranks evaluate)."""
+        rank's own in a distributed run, whose others' G other ranks evaluate); ``collective``:
+        see :meth:`EpsilonNeighbours.update` (``failed`` then marks the points whose values
+        are not current here, too)."""
         failed = _per_point("failed", failed, len(mass), np.bool_)
         nb = self.neighbours
         level = self.critical_energy_release_rate / (self.C * self.epsilon)
@@ -369,7 +380,8 @@ class Eigenerosion:
             needed = np.zeros(len(mass), dtype=bool)
             needed[points] = True
         old = nb.indices
-        indptr, indices = nb.update(x, ~failed, needed, owned if only_within_reach else None)
+        indptr, indices = nb.update(x, ~failed, needed, owned if only_within_reach else None,
+                                    collective)
         if nb.checked_list is not indices:  # a new list: check it once
             _rate_arguments(x, mass, energy_density, failed, indptr, indices, self.C,
                             self.epsilon)
@@ -384,17 +396,19 @@ class Eigenerosion:
         return _rates(x, mass, energy_density, failed, indptr, indices, self.C, self.epsilon,
                       threads, points)
 
-    def update(self, material_points, threads: int | None = None, owned=None) -> np.ndarray:
+    def update(self, material_points, threads: int | None = None, owned=None,
+               collective=None) -> np.ndarray:
         """Indices (sorted) of the intact points with G >= G_c (eq. 5), all evaluated on the
         same state; the caller fails them (``Simulation.fail``). G is evaluated only where it
         can reach G_c (:func:`within_reach`: the same failures as everywhere, at the cost of
         the points near the hot ones), and among the ``owned`` points (M,) bool where given;
         ``last_energy_release_rate`` keeps it, zero at the points not evaluated
         (``last_evaluated`` false). ``material_points``: anything with the arrays ``x``,
-        ``mass``, ``energy_density`` and ``failed`` of every point."""
+        ``mass``, ``energy_density`` and ``failed`` of every point (``collective``: see
+        :meth:`energy_release_rate`)."""
         mp = material_points
         g = self.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed, threads,
-                                     only_within_reach=True, owned=owned)
+                                     only_within_reach=True, owned=owned, collective=collective)
         self.last_energy_release_rate = g
         return np.flatnonzero(~mp.failed & (g >= self.critical_energy_release_rate))
 

@@ -18,7 +18,8 @@ import numpy as np
 
 from . import _kernels, assembly, maxent
 from ._threads import using_threads
-from .distributed import GlobalPoints, Partition, Ranks, gathered_points, owned_points
+from .distributed import (GlobalPoints, ListCollective, Partition, PointHalo, Ranks,
+                          gathered_points, owned_points)
 from .erosion import unconnected_failed
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
@@ -142,7 +143,8 @@ class Simulation:
         self.threads = threads
         self.ranks = Ranks() if ranks is None else ranks
         self.n_points = len(problem.material_points)  # of the whole body, on every rank
-        self.partition = self.global_points = None  # a distributed run's (_distribute)
+        # a distributed run's (_distribute)
+        self.partition = self.global_points = self.point_halo = None
         if self.ranks.size > 1:
             self._distribute(problem.material_points)
         self.material_points = mp = problem.material_points
@@ -183,6 +185,9 @@ class Simulation:
         of all of them (:class:`~pyotm.distributed.GlobalPoints`). The nodes stay whole."""
         self.partition = Partition(self.ranks, body.x, ~body.discarded)
         self.global_points = GlobalPoints.of(body)
+        erosion = self.problem.erosion
+        reach = 0.0 if erosion is None else erosion.epsilon + erosion.neighbours.skin
+        self.point_halo = PointHalo(self.partition, reach)
         self.problem.material_points = owned_points(body, self.partition.owned)
 
     def rebalance(self, imbalance: float) -> bool:
@@ -503,12 +508,15 @@ class Simulation:
             if not self.distributed:
                 self.fail(self.problem.erosion.update(self.material_points, threads=self.threads))
                 return
-            # eq. (3) at this rank's points reads the positions and W of every rank's
+            # eq. (3) at this rank's points reads the positions and W of its ghosts; the
+            # points whose values are not current here count as failed for it
             body, partition, mp = self.global_points, self.partition, self.material_points
-            partition.gather_all(mp.x, body.x)
-            partition.gather_all(mp.energy_density, body.energy_density)
-            newly = self.problem.erosion.update(body, threads=self.threads,
-                                                owned=partition.owned_mask)
+            current = self.point_halo.exchange(mp.x, mp.energy_density, ~mp.failed, body)
+            seen = GlobalPoints(x=body.x, mass=body.mass, energy_density=body.energy_density,
+                                failed=body.failed | ~current)
+            newly = self.problem.erosion.update(seen, threads=self.threads,
+                                                owned=partition.owned_mask,
+                                                collective=ListCollective(partition, mp.x))
             body.failed[self.ranks.concatenate(newly)] = True
             self.fail(partition.local_of(newly))
 

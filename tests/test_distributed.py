@@ -186,6 +186,49 @@ def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path):
         in done.stderr
 
 
+@needs_mpi
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_the_ghosts_are_every_intact_point_within_reach_with_current_values(tmp_path, ranks):
+    """PointHalo.exchange on R ranks, random points in a curved slab (a shell's part), a third
+    of them failed: every intact point within ``reach`` of a rank's intact points (brute force
+    over the whole body) is current on it, with its exact position and W, and no failed or own
+    point is a ghost."""
+    script = tmp_path / "halo.py"
+    script.write_text(
+        "import numpy as np\n"
+        "from scipy.spatial import cKDTree\n"
+        "from mpi4py import MPI\n"
+        "from pyotm.distributed import GlobalPoints, Partition, PointHalo, Ranks\n"
+        "rng = np.random.default_rng(11)\n"
+        "m, reach = 3000, 0.04\n"
+        "u = rng.random((m, 3))\n"
+        "x = np.column_stack([u[:, 0], u[:, 1], 0.3 * (u[:, 0] - 0.5) ** 2 + 0.02 * u[:, 2]])\n"
+        "w = rng.random(m)\n"
+        "intact = rng.random(m) > 0.33\n"
+        "ranks = Ranks(MPI.COMM_WORLD)\n"
+        "part = Partition(ranks, x, np.ones(m, dtype=bool))\n"
+        "body = GlobalPoints(x=np.zeros((m, 3)), mass=np.ones(m), energy_density=np.zeros(m),\n"
+        "                    failed=~intact)\n"
+        "own = part.owned\n"
+        "current = PointHalo(part, reach).exchange(x[own], w[own], intact[own], body)\n"
+        "mine = own[intact[own]]\n"
+        "near = np.zeros(m, dtype=bool)\n"
+        "for row in cKDTree(x).query_ball_point(x[mine], reach):\n"
+        "    near[row] = True\n"
+        "near &= intact\n"
+        "assert np.all(current[near]), np.count_nonzero(near & ~current)\n"
+        "assert np.array_equal(body.x[current], x[current])\n"
+        "assert np.array_equal(body.energy_density[current], w[current])\n"
+        "ghosts = current & ~part.owned_mask\n"
+        "assert np.all(intact[ghosts]) and np.any(ghosts)\n"
+        "print('halo ok', ranks.rank, np.count_nonzero(ghosts), flush=True)\n")
+    done = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, str(script)],
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("halo ok") == ranks, done.stdout
+
+
 def test_a_launch_on_several_ranks_without_mpi4py_is_refused_in_one_line(tmp_path, capsys,
                                                                          monkeypatch):
     """Started by mpiexec without mpi4py: rank 0 names the extra that brings it, every rank
