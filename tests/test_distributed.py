@@ -55,6 +55,13 @@ def _run(ranks: int, *args, timeout: float = 600) -> subprocess.CompletedProcess
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout, env=env)
 
 
+def _run_script(ranks: int, script: Path, timeout: float = 300) -> subprocess.CompletedProcess:
+    """The Python ``script`` on ``ranks`` MPI ranks, one thread each."""
+    return subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, str(script)],
+                          capture_output=True, text=True, timeout=timeout,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
 def _table(path: Path) -> dict[str, np.ndarray]:
     with open(path, newline="") as handle:
         rows = list(csv.reader(handle))
@@ -178,9 +185,7 @@ def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path):
         "solver.Simulation.constitutive_update = broken\n"
         f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '2', '--quiet',\n"
         f"                   '--out', {str(tmp_path / 'run')!r}]))\n")
-    done = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(script)],
-                          capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    done = _run_script(2, script)
     assert done.returncode != 0
     assert "the simulation stopped on MPI rank 1: constitutive update of material point 7" \
         in done.stderr
@@ -222,9 +227,7 @@ def test_the_ghosts_are_every_intact_point_within_reach_with_current_values(tmp_
         "ghosts = current & ~part.owned_mask\n"
         "assert np.all(intact[ghosts]) and np.any(ghosts)\n"
         "print('halo ok', ranks.rank, np.count_nonzero(ghosts), flush=True)\n")
-    done = subprocess.run([_mpiexec(), "-n", str(ranks), sys.executable, str(script)],
-                          capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    done = _run_script(ranks, script)
     assert done.returncode == 0, done.stderr
     assert done.stdout.count("halo ok") == ranks, done.stdout
 

@@ -26,7 +26,7 @@ from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkIOXML import (vtkXMLGenericDataObjectReader, vtkXMLPUnstructuredGridReader,
                                  vtkXMLUnstructuredGridReader)
 
-from test_distributed import RTOL, _assert_same_run, _run, needs_mpi
+from test_distributed import RTOL, _assert_same_run, _run, _run_script, needs_mpi
 
 from pyotm.errors import UserError
 from pyotm.output import checkpoint, rundir
@@ -186,12 +186,6 @@ def test_a_rank_killed_between_its_piece_and_the_manifest_leaves_the_previous_ch
     """SIGKILL of rank 1 just after it has written its piece of the 12th checkpoint (5.5 us),
     before rank 0 can write the manifest: the run dies, the manifest still names the 11th
     checkpoint, whole, and two ranks resume from it to the uninterrupted run's tables."""
-    import os
-    import subprocess
-    import sys
-
-    from test_distributed import _mpiexec
-
     out = tmp_path / "run"
     script = tmp_path / "kill_rank_1.py"
     script.write_text(
@@ -209,9 +203,7 @@ def test_a_rank_killed_between_its_piece_and_the_manifest_leaves_the_previous_ch
         "checkpoint._save = save\n"
         f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '{T_END_US}',\n"
         f"                   '--quiet', '--out', {str(out)!r}]))\n")
-    done = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(script)],
-                          capture_output=True, text=True, timeout=300,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    done = _run_script(2, script)
     assert done.returncode != 0
     manifest = json.loads((out / MANIFEST).read_text())
     killed = np.load(out / "checkpoint" / ("1" if manifest["slot"] == "0" else "0") /
