@@ -285,9 +285,10 @@ class PointHalo:
         from mpi4py import MPI
         comm, size = ranks.comm, ranks.size
         live = np.flatnonzero(intact)
+        x_live = x[live]
         box = np.empty(6)
         if len(live):
-            box[:3], box[3:] = x[live].min(axis=0), x[live].max(axis=0)
+            box[:3], box[3:] = x_live.min(axis=0), x_live.max(axis=0)
         else:
             box[:3], box[3:] = np.inf, -np.inf
         boxes = np.empty((size, 6))
@@ -299,7 +300,7 @@ class PointHalo:
             if r == ranks.rank or not len(live) or np.any(lo > hi) \
                     or np.any(lo > box[3:]) or np.any(hi < box[:3]):
                 continue  # this rank, an empty one, or one whose reach misses all of ours
-            near = live[np.all((x[live] >= lo) & (x[live] <= hi), axis=1)]
+            near = live[np.all((x_live >= lo) & (x_live <= hi), axis=1)]
             counts[r] = len(near)
             records.append(np.column_stack([owned[near].astype(np.float64), x[near],
                                             energy_density[near]]))
