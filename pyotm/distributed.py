@@ -168,9 +168,13 @@ class Partition:
         self.order = np.argsort(part, kind="stable")
         self.counts = np.bincount(part, minlength=ranks.size)
         self.starts = np.concatenate([[0], np.cumsum(self.counts)])
-        self.owned = self.order[self.starts[ranks.rank]:self.starts[ranks.rank + 1]]
+        self.owned = self.owned_by(ranks.rank)
         self.owned_mask = np.zeros(self.n_points, dtype=bool)
         self.owned_mask[self.owned] = True
+
+    def owned_by(self, rank: int) -> np.ndarray:
+        """The sorted global ids of the points that ``rank`` owns."""
+        return self.order[self.starts[rank]:self.starts[rank + 1]]
 
     def local_of(self, ids: np.ndarray) -> np.ndarray:
         """The local indices of the global ``ids``, which this rank owns."""

@@ -572,9 +572,7 @@ def _write_frame(sim: Simulation, case, frames: FrameWriter, velocity=None,
     if not sim.distributed:
         frames.write(sim.time, material_points, fields, sim.nodes, node_fields(sim.nodes))
         return
-    partition = sim.partition  # rank r's points: order[starts[r]:starts[r + 1]]
-    pieces = [partition.order[partition.starts[r]:partition.starts[r + 1]]
-              for r in range(sim.ranks.size)]
+    pieces = [sim.partition.owned_by(r) for r in range(sim.ranks.size)]
     frames.write_gathered(sim.time, material_points, fields, pieces, sim.nodes,
                           node_fields(sim.nodes))
 

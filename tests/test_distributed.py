@@ -270,6 +270,7 @@ def test_the_partition_gives_each_point_to_one_rank_with_equal_live_shares():
     shares = [np.count_nonzero(live[o]) for o in owned]
     assert max(shares) - min(shares) <= 3, shares  # within one point per level of the tree
     part = Partition(_RankView(5, 2), x, live)
+    assert np.array_equal(part.owned_by(2), owned[2])
     assert np.array_equal(part.order[part.starts[2]:part.starts[3]], owned[2])
     assert np.all(np.diff(owned[2]) > 0)
     assert np.array_equal(part.local_of(owned[2][[0, 5, 9]]), [0, 5, 9])
