@@ -54,7 +54,8 @@ def main() -> None:
               ("x", "F", "stress", "lam0", "lam_past", "energy_density", "spacing")}
     arrays.update({f"internal.{k}": v.nbytes for k, v in mp.internal.items()})
     arrays.update({"shape values": sim._buffers[0].nbytes,
-                   "shape gradients": sim._buffers[1].nbytes,
+                   "shape ids": 0 if sim._buffers[1] is None else sim._buffers[1].nbytes,
+                   "shape gradient coefficients": sum(b.nbytes for b in sim._point_buffers),
                    "nodal Verlet lists": sim.neighbourhoods.indices.nbytes,
                    "nodal scatter work": sim._assembly_work.nbytes})
     erosion = case.problem.erosion

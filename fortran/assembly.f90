@@ -1,38 +1,47 @@
 ! Nodal mass, nodal forces and material-point kinematics of the OTM step (paper Algorithm 1,
 ! lines 1 and 4-5). Array conventions: fortran/README.md.
+! The max-ent gradients are not stored: each is formed where it is read from the point's
+! coefficients (fortran/maxent.f90), grad N_a(x_p) = N_a (gmat_p (xs_p - xs_a) + gvec_p), with
+! xs_p, xs_a the positions at which the functions were evaluated (x_shape_points, x_shape_nodes).
 
 ! Lumped nodal mass m_a = sum_p m_p N_a(x_p) and internal force f_a = -sum_p V_p sigma_p grad N_a(x_p)
-! (Algorithm 1, line 1). Scattered point by point (the CSR rows are read in storage order) into
+! (Algorithm 1, line 1), the force as -N_a (S_p (xs_p - xs_a) + s_p) with S_p = V_p sigma_p gmat_p
+! and s_p = V_p sigma_p gvec_p formed once a point. Scattered point by point (the CSR rows are read in storage order) into
 ! nchunk partial sums, one per contiguous range of material points, which are then added node by
 ! node in chunk order. A chunk is one OpenMP iteration and owns its slab work(:, :, c), so the
 ! scatter is race-free, and the sums depend on nchunk but not on the thread count.
 ! work(1, a, c) is the mass, work(2:4, a, c) the force of chunk c at node a.
-subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gradients, &
-                                mass_weight, force_weight, stress, work, nodal_mass, force)
+subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gmat, gvec, &
+                                x_shape_points, x_shape_nodes, mass_weight, force_weight, stress, &
+                                work, nodal_mass, force)
   implicit none
   integer, intent(in) :: n, m, nnz, nchunk
   integer, intent(in) :: indptr(m + 1), indices(nnz)
-  real(8), intent(in) :: values(nnz), gradients(3, nnz)
+  real(8), intent(in) :: values(nnz), gmat(3, 3, m), gvec(3, m)
+  real(8), intent(in) :: x_shape_points(3, m), x_shape_nodes(3, n)
   real(8), intent(in) :: mass_weight(m)     ! m_p, zero for discarded points
   real(8), intent(in) :: force_weight(m)    ! V_p, zero for failed points
   real(8), intent(in) :: stress(3, 3, m)    ! symmetric, so the transpose convention is moot
   real(8), intent(inout) :: work(4, n, nchunk), nodal_mass(n), force(3, n)
   integer :: a, c, k, p, lo, hi
-  real(8) :: s(3, 3), mp, vp
-  !$omp parallel do private(a, c, k, p, lo, hi, s, mp, vp) schedule(static)
+  real(8) :: sg(3, 3), sv(3), xp(3), d(3), mp, vp
+  !$omp parallel do private(a, c, k, p, lo, hi, sg, sv, xp, d, mp, vp) schedule(static)
   do c = 1, nchunk
     work(:, :, c) = 0d0
     lo = int((int(c - 1, 8) * m) / nchunk) + 1
     hi = int((int(c, 8) * m) / nchunk)
     do p = lo, hi
-      s = stress(:, :, p)
       mp = mass_weight(p)
       vp = force_weight(p)
+      sg = vp * matmul(stress(:, :, p), gmat(:, :, p))
+      sv = vp * matmul(stress(:, :, p), gvec(:, p))
+      xp = x_shape_points(:, p)
       do k = indptr(p) + 1, indptr(p + 1)
         if (values(k) == 0d0) cycle  ! a Verlet candidate outside the support (grad N = 0 too)
         a = indices(k) + 1
+        d = xp - x_shape_nodes(:, a)
         work(1, a, c) = work(1, a, c) + mp * values(k)
-        work(2:4, a, c) = work(2:4, a, c) - vp * matmul(s, gradients(:, k))
+        work(2:4, a, c) = work(2:4, a, c) - values(k) * (matmul(sg, d) + sv)
       end do
     end do
   end do
@@ -50,33 +59,46 @@ subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, grad
 end subroutine nodal_mass_and_force
 
 ! Material-point update (Algorithm 1, lines 4-5): x_p <- sum_a N_a(x_p) x_a,k+1,
-! dF = sum_a x_a,k+1 (x) grad N_a(x_p), F_new = dF F_old, V <- det(dF) V; jac = det(dF);
+! dF = sum_a x_a,k+1 (x) grad N_a(x_p), F_new = dF F_old, V <- det(dF) V; jac = det(dF). Both
+! are summed relative to the point, u_a = x_a,k+1 - xs_p (sum_a N_a = 1, sum_a grad N_a = 0), so
+! that no term is larger than the result: x_p <- xs_p + sum_a N_a u_a and, with the gradients'
+! coefficients, dF = (sum_a N_a u_a (x) (xs_p - xs_a)) gmat_p + (sum_a N_a u_a) (x) gvec_p
+! (gmat_p is symmetric), one 3 x 3 sum a point;
 ! and the smallest and largest principal stretches of F_new (square roots of the eigenvalues
 ! of F F^T), which scale the CFL length and the max-ent spacing of the point.
-subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gradients, x_nodes, &
-                                     x_points, f_old, f_new, volume, jac, stretch_min, stretch_max)
+subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gmat, gvec, &
+                                     x_shape_points, x_shape_nodes, x_nodes, x_points, f_old, &
+                                     f_new, volume, jac, stretch_min, stretch_max)
   implicit none
   integer, intent(in) :: n, m, nnz
   integer, intent(in) :: indptr(m + 1), indices(nnz)
-  real(8), intent(in) :: values(nnz), gradients(3, nnz), x_nodes(3, n), f_old(3, 3, m)
+  real(8), intent(in) :: values(nnz), gmat(3, 3, m), gvec(3, m)
+  real(8), intent(in) :: x_shape_points(3, m), x_shape_nodes(3, n), x_nodes(3, n), f_old(3, 3, m)
   real(8), intent(inout) :: x_points(3, m), f_new(3, 3, m), volume(m), jac(m)
   real(8), intent(inout) :: stretch_min(m), stretch_max(m)
-  integer :: p, k, a, i
-  real(8) :: xp(3), df(3, 3), det, ft(3, 3), lam2(3), axes(3, 3)
-  !$omp parallel do private(p, k, a, i, xp, df, det, ft, lam2, axes) schedule(static)
+  integer :: p, k, a, j
+  real(8) :: xp(3), xs(3), w(3), d(3), sm(3, 3), df(3, 3), det, ft(3, 3), lam2(3), axes(3, 3)
+  !$omp parallel do private(p, k, a, j, xp, xs, w, d, sm, df, det, ft, lam2, axes) schedule(static)
   do p = 1, m
     xp = 0d0
-    df = 0d0
+    sm = 0d0
+    xs = x_shape_points(:, p)
     do k = indptr(p) + 1, indptr(p + 1)
       if (values(k) == 0d0) cycle  ! a Verlet candidate outside the support (grad N = 0 too)
       a = indices(k) + 1
-      xp = xp + values(k) * x_nodes(:, a)
-      do i = 1, 3
-        df(i, :) = df(i, :) + x_nodes(i, a) * gradients(:, k)
+      w = values(k) * (x_nodes(:, a) - xs)
+      d = xs - x_shape_nodes(:, a)
+      xp = xp + w
+      do j = 1, 3
+        sm(:, j) = sm(:, j) + w * d(j)
       end do
     end do
+    df = matmul(sm, gmat(:, :, p))
+    do j = 1, 3
+      df(:, j) = df(:, j) + xp * gvec(j, p)
+    end do
     call tensor_det3(df, det)
-    x_points(:, p) = xp
+    x_points(:, p) = xs + xp
     ! Stored blocks are transposes (fortran/README.md): (dF F)^T = F^T dF^T.
     ft = matmul(f_old(:, :, p), transpose(df))
     f_new(:, :, p) = ft

@@ -7,7 +7,11 @@
 ! lh minimises the convex log Z (A&O eq. 32): r = 0 is the first-order consistency constraint.
 ! Gradient (constant beta = gamma / h^2, A&O eq. 39): grad N_a = -N_a J^-1 (dh_a - r) / h; r = 0 at
 ! the solution, and keeping it makes sum_a grad N_a = 0 and sum_a x_a (x) grad N_a = I hold to
-! round-off whatever the Newton residual (docs/maxent.md).
+! round-off whatever the Newton residual (docs/maxent.md). It is affine in x - x_a at fixed N_a:
+!   grad N_a = N_a (G (x - x_a) + g),   G = -J^-1 / h^2,   g = J^-1 r / h,
+! so a point keeps G (symmetric) and g, twelve numbers, instead of three numbers a node, and the
+! kernels that read gradients form them from N_a and the positions at which the functions were
+! evaluated (docs/maxent.md, "Stored gradients").
 
 ! Shape functions, gradients and multipliers at m points, one OpenMP iteration per point.
 ! CSR row p (0-based indptr/indices) lists candidate nodes of point p; only those within the
@@ -23,20 +27,22 @@
 ! with use_retry = 0 lam_retry is not read.
 ! Anisotropic supports: where use_metric /= 0 the distance of point p is measured through a
 ! matrix T_p, dh_a = T_p (x - x_a) / h (docs/maxent.md, "Deformed supports"): the isotropic
-! functions of the coordinates y = T_p x / h, so grad_x N_a = T_p^T grad_y N_a / h and the
-! consistency conditions hold in x as in y. metric(:, :, p) holds T_p transposed (a C-ordered
+! functions of the coordinates y = T_p x / h, so grad_x N_a = T_p^T grad_y N_a / h, i.e.
+! G = -T_p^T J^-1 T_p / h^2 and g = T_p^T J^-1 r / h, and the consistency conditions hold in x as
+! in y. metric(:, :, p) holds T_p transposed (a C-ordered
 ! (m, 3, 3) array of the T_p, passed as its transpose); with use_metric = 0 it is not read.
-! Output rows: with use_compact = 0 row p of values/gradients is row p of the candidate list
+! Output rows: with use_compact = 0 row p of values is row p of the candidate list
 ! (out_ptr = indptr, out_indices not written). With use_compact /= 0 row p is the slots
 ! out_ptr(p) + 1 .. out_ptr(p + 1): the kept nodes first, in the order of the candidate row,
 ! with their ids in out_indices, then slots of value 0 (the id of the last kept node, or of the
 ! first candidate) to the end of the row; a point whose kept nodes do not fit gets status 5,
 ! a row of zeros and lam unchanged. kept_count(p): the nodes within the support (0 where
-! inactive), in either case.
+! inactive), in either case. gmat(:, :, p) and gvec(:, p) are G and g of point p (zero where its
+! row is zeros: inactive, failed or too short).
 subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, cutoff2, indptr, &
                                   indices, active, use_metric, metric, tol, max_iter, use_retry, &
                                   lam_retry, use_compact, out_ptr, out_indices, lam, values, &
-                                  gradients, kept_count, iterations, status)
+                                  gmat, gvec, kept_count, iterations, status)
   implicit none
   integer, intent(in) :: m, n, nnz, mm, mr, nout, ni, max_iter, use_metric, use_retry
   integer, intent(in) :: use_compact
@@ -44,10 +50,12 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
   real(8), intent(in) :: lam_retry(3, mr)
   integer, intent(in) :: indptr(m + 1), indices(nnz), active(m), out_ptr(m + 1)
   integer, intent(inout) :: out_indices(ni), kept_count(m)
-  real(8), intent(inout) :: lam(3, m), values(nout), gradients(3, nout)
+  real(8), intent(inout) :: lam(3, m), values(nout), gmat(3, 3, m), gvec(3, m)
   integer, intent(inout) :: iterations(m), status(m)
   integer :: p, k, kept, longest, first_try, q
   real(8) :: lh(3), r(3), jac(3, 3), d(3)
+  real(8), parameter :: identity(3, 3) = reshape([1d0, 0d0, 0d0, 0d0, 1d0, 0d0, 0d0, 0d0, 1d0], &
+                                                 [3, 3])
   real(8), allocatable :: dh(:, :), prior(:), nval(:)
   integer, allocatable :: slot(:)
 
@@ -66,6 +74,8 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
     kept_count(p) = 0
     if (active(p) == 0) then  ! an inactive point gets a row of zeros
       call zero_row(p, 0)
+      gmat(:, :, p) = 0d0
+      gvec(:, p) = 0d0
       cycle
     end if
     do k = indptr(p) + 1, indptr(p + 1)
@@ -77,7 +87,6 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
         slot(kept) = k
       else if (use_compact == 0) then  ! a candidate outside the support: N_a = 0, grad N_a = 0
         values(k) = 0d0
-        gradients(:, k) = 0d0
       end if
     end do
     kept_count(p) = kept
@@ -85,6 +94,8 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
       if (kept > out_ptr(p + 1) - out_ptr(p)) then  ! too short: say so, zero it, keep lam
         status(p) = 5
         call zero_row(p, 0)
+        gmat(:, :, p) = 0d0
+        gvec(:, p) = 0d0
         cycle
       end if
     end if
@@ -105,8 +116,19 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
         iterations(p) = iterations(p) + first_try
       end if
       lam(:, p) = lh / h(p)
-      if (status(p) == 0) call maxent_gradients(kept, r, jac, h(p), nval(1:kept), &
-                                                dh(:, 1:kept), status(p))
+      if (status(p) == 0) then
+        if (use_metric /= 0) then
+          call maxent_gradient_coefficients(r, jac, h(p), metric(:, :, p), gmat(:, :, p), &
+                                            gvec(:, p), status(p))
+        else
+          call maxent_gradient_coefficients(r, jac, h(p), identity, gmat(:, :, p), &
+                                            gvec(:, p), status(p))
+        end if
+      end if
+    end if
+    if (status(p) /= 0) then
+      gmat(:, :, p) = 0d0
+      gvec(:, p) = 0d0
     end if
     do k = 1, kept
       q = slot(k)
@@ -116,14 +138,8 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
       end if
       if (status(p) == 0) then
         values(q) = nval(k)
-        if (use_metric /= 0) then
-          gradients(:, q) = matmul(metric(:, :, p), dh(:, k))
-        else
-          gradients(:, q) = dh(:, k)
-        end if
       else
         values(q) = 0d0
-        gradients(:, q) = 0d0
       end if
     end do
     if (use_compact /= 0) call zero_row(p, kept)
@@ -132,7 +148,7 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
   deallocate(dh, prior, nval, slot)
   !$omp end parallel
 contains
-  ! The output slots of row p after the first `first` ones: value and gradient 0 (the id of
+  ! The output slots of row p after the first `first` ones: value 0 (the id of
   ! the last kept node, or of the first candidate, or 0, in compact rows).
   subroutine zero_row(p, first)
     integer, intent(in) :: p, first
@@ -153,7 +169,6 @@ contains
       out_indices(lo:hi) = pad
     end if
     values(lo:hi) = 0d0
-    gradients(:, lo:hi) = 0d0
   end subroutine zero_row
 end subroutine maxent_shape_functions
 
@@ -301,17 +316,17 @@ subroutine maxent_cholesky_solve(a, b, x, ok)
   ok = .true.
 end subroutine maxent_cholesky_solve
 
-! grad N_a = -N_a J^-1 (dh_a - r) / h (A&O eq. 39, beta constant); dh_a is read from and the
-! gradient written to grad(:, a). status = 3 where J is singular.
-subroutine maxent_gradients(k, r, jac, h, nval, grad, status)
+! The coefficients of grad N_a = N_a (gmat (x - x_a) + gvec) (A&O eq. 39, beta constant): with
+! tt = T^T (the identity for an isotropic support), gmat = -T^T J^-1 T / h^2, made exactly
+! symmetric, and gvec = T^T J^-1 r / h; both zero and status = 3 where J is singular.
+subroutine maxent_gradient_coefficients(r, jac, h, tt, gmat, gvec, status)
   implicit none
-  integer, intent(in) :: k
-  real(8), intent(in) :: r(3), jac(3, 3), h, nval(k)
-  real(8), intent(inout) :: grad(3, k)
+  real(8), intent(in) :: r(3), jac(3, 3), h, tt(3, 3)
+  real(8), intent(out) :: gmat(3, 3), gvec(3)
   integer, intent(inout) :: status
-  real(8) :: jinv(3, 3), e(3)
+  real(8) :: jinv(3, 3), e(3), a(3, 3)
   logical :: ok
-  integer :: a, i
+  integer :: i
 
   do i = 1, 3
     e = 0.0d0
@@ -319,13 +334,15 @@ subroutine maxent_gradients(k, r, jac, h, nval, grad, status)
     call maxent_cholesky_solve(jac, e, jinv(:, i), ok)
     if (.not. ok) then
       status = 3
+      gmat = 0.0d0
+      gvec = 0.0d0
       return
     end if
   end do
-  do a = 1, k
-    grad(:, a) = -(nval(a) / h) * matmul(jinv, grad(:, a) - r)
-  end do
-end subroutine maxent_gradients
+  a = matmul(tt, matmul(jinv, transpose(tt)))
+  gmat = -(0.5d0 / h**2) * (a + transpose(a))
+  gvec = matmul(tt, matmul(jinv, r)) / h
+end subroutine maxent_gradient_coefficients
 
 ! Warm start of the next max-ent update (the solver's _warm_start), one pass per point:
 ! lam0 = w(1) lam_last + w(2) lam_past(:, 1) + ... + w(nw) lam_past(:, nw - 1), summed in that

@@ -379,3 +379,25 @@ subroutine box_bound(ncell, dims, low, cell, lo, hi, x, u, b)
   b = 0.0d0
   if (any_target) b = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
 end subroutine box_bound
+
+! low, high = the corners of the box of the points x(:, p) with active(p) /= 0 (huge and -huge
+! where none is), in one parallel pass.
+subroutine bounding_box(n, x, active, low, high)
+  implicit none
+  integer, intent(in) :: n, active(n)
+  real(8), intent(in) :: x(3, n)
+  real(8), intent(out) :: low(3), high(3)
+  integer :: p
+  real(8) :: l1, l2, l3, h1, h2, h3
+  l1 = huge(1d0); l2 = huge(1d0); l3 = huge(1d0)
+  h1 = -huge(1d0); h2 = -huge(1d0); h3 = -huge(1d0)
+  !$omp parallel do schedule(static) reduction(min:l1, l2, l3) reduction(max:h1, h2, h3)
+  do p = 1, n
+    if (active(p) == 0) cycle
+    l1 = min(l1, x(1, p)); l2 = min(l2, x(2, p)); l3 = min(l3, x(3, p))
+    h1 = max(h1, x(1, p)); h2 = max(h2, x(2, p)); h3 = max(h3, x(3, p))
+  end do
+  !$omp end parallel do
+  low = [l1, l2, l3]
+  high = [h1, h2, h3]
+end subroutine bounding_box

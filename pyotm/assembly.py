@@ -24,28 +24,32 @@ def nodal_mass_and_force(shape, mass_weight, force_weight, stress, nodal_mass, f
     ``f_a = -sum_p V_p sigma_p grad N_a(x_p)``, written into ``nodal_mass (N,)`` and ``force (N, 3)``.
 
     ``mass_weight (M,)`` is ``m_p`` (zero for discarded points), ``force_weight (M,)`` is ``V_p``
-    (zero for failed points); ``shape`` supplies the CSR rows (``indptr``, ``indices``), values
-    and gradients. ``work`` is :func:`assembly_work` of N (allocated here when not given): the
+    (zero for failed points); ``shape`` (:class:`pyotm.maxent.ShapeFunctions`) supplies the CSR
+    rows (``indptr``, ``indices``), values and the coefficients of the gradients. ``work`` is :func:`assembly_work` of N (allocated here when not given): the
     points are scattered in ``ASSEMBLY_CHUNKS`` ranges into its slabs, which are then summed in
     order, so the result is bitwise independent of the thread count.
     """
     if work is None:
         work = assembly_work(len(nodal_mass))
-    _kernels.nodal_mass_and_force(shape.indptr, shape.indices, shape.values, shape.gradients.T,
-                                  mass_weight, force_weight, stress.T, work.T, nodal_mass,
-                                  force.T)
+    _kernels.nodal_mass_and_force(shape.indptr, shape.indices, shape.values,
+                                  shape.gradient_matrix.T, shape.gradient_offset.T,
+                                  shape.points.T, shape.nodes.T, mass_weight, force_weight,
+                                  stress.T, work.T, nodal_mass, force.T)
 
 
 def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, jacobian,
                               stretch_min, stretch_max):
     """Algorithm 1, lines 4-5: move the material points with the nodes and update ``F`` and ``V``.
 
-    ``x_points``, ``F_new``, ``volume``, ``jacobian = det(dF)`` and the smallest and largest
+    ``shape`` holds the functions at the points' and nodes' last positions (``shape.points``,
+    ``shape.nodes``), ``x_nodes`` the nodes' new ones. ``x_points``, ``F_new``, ``volume``, ``jacobian = det(dF)`` and the smallest and largest
     principal stretches of ``F_new`` (``stretch_min``, ``stretch_max``) are written in place.
     """
     _kernels.material_point_kinematics(shape.indptr, shape.indices, shape.values,
-                                       shape.gradients.T, x_nodes.T, x_points.T, F_old.T,
-                                       F_new.T, volume, jacobian, stretch_min, stretch_max)
+                                       shape.gradient_matrix.T, shape.gradient_offset.T,
+                                       shape.points.T, shape.nodes.T, x_nodes.T, x_points.T,
+                                       F_old.T, F_new.T, volume, jacobian, stretch_min,
+                                       stretch_max)
 
 
 def interpolate_to_points(shape, u_nodes, out=None):

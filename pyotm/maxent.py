@@ -37,7 +37,14 @@ class ShapeFunctions:
     """Max-ent shape functions at M points as CSR rows, one row a point.
 
     indptr : (M+1,) np.intc and indices : (nnz,) np.intc, 0-based node ids of each row;
-    values : (nnz,) N_a(x_p);  gradients : (nnz, 3) grad N_a(x_p) [1/m];
+    values : (nnz,) N_a(x_p);
+    gradient_matrix : (M, 3, 3) symmetric G_p [1/m^2] and gradient_offset : (M, 3) g_p [1/m],
+    the coefficients of the gradients, ``grad N_a(x_p) = N_a (G_p (x_p - x_a) + g_p)`` (A&O
+    eq. 39; docs/maxent.md, "Stored gradients"): twelve numbers a point instead of three a
+    node, and the kernels form each gradient where they read it (:attr:`gradients` gives them
+    all, for inspection and tests);
+    points : (M, 3) and nodes : (N, 3), the positions x_p and x_a the functions were evaluated
+    at [m] (copies: the gradients hold while the bodies move on);
     lam : (M, 3) Lagrange multipliers lambda [1/m] (pass as ``lam0`` to warm-start the next call);
     iterations : (M,) np.intc, Newton iterations used at each point;
     status : (M,) np.intc, 0 where the point converged, else a key of ``STATUS_TEXT`` (only
@@ -48,11 +55,23 @@ class ShapeFunctions:
     indptr: np.ndarray
     indices: np.ndarray
     values: np.ndarray
-    gradients: np.ndarray
+    gradient_matrix: np.ndarray
+    gradient_offset: np.ndarray
+    points: np.ndarray
+    nodes: np.ndarray
     lam: np.ndarray
     iterations: np.ndarray
     status: np.ndarray
     support_size: np.ndarray | None = None
+
+    @property
+    def gradients(self) -> np.ndarray:
+        """grad N_a(x_p) [1/m] of every slot, (nnz, 3), formed from the coefficients (a new
+        array; zero where N_a = 0)."""
+        rows = np.repeat(np.arange(len(self.indptr) - 1), np.diff(self.indptr))
+        d = self.points[rows] - self.nodes[self.indices]
+        affine = np.einsum("kij,kj->ki", self.gradient_matrix[rows], d)
+        return self.values[:, None] * (affine + self.gradient_offset[rows])
 
 
 def support_radius(spacing, gamma: float = 1.8, tol0: float = 1e-6):
@@ -103,15 +122,16 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         points that have left the simulation.
     strict : if False, a point where Newton fails (or with fewer than 4 nodes within its support)
         does not raise: its row is all zeros and ``status`` says why (``STATUS_TEXT``).
-    out : optional pair ``(values (nnz,), gradients (nnz, 3))`` of C-contiguous float64 arrays
-        to write the result into (every entry is written), so that a time loop allocates
-        nothing per step; ignored (new arrays are made) if their shapes do not fit the list.
-        With ``capacity``, a triple ``(values, gradients, indices)`` of at least the slots of
-        the compact rows (views of their first entries are used).
+    out : optional buffers to write the result into, so that a time loop allocates nothing
+        per step: ``(values, indices, gradient_matrix, gradient_offset, points, nodes)``,
+        C-contiguous arrays of the dtypes and trailing shapes of the result's fields, at least
+        as long (views of their first entries are used; ``indices`` is only used, and may be
+        None, without ``capacity``). Every entry of the views is written; a buffer that does not
+        fit is ignored (a new array is made).
     capacity : optional (M,) integer array >= 0: compact rows. Row p then holds
         ``capacity[p]`` slots: the nodes within its support first (in the order of its
-        candidates; their N_a and grad N_a bitwise those of the full rows), then slots of value
-        and gradient zero (on the id of its last node). A row too short for its support is
+        candidates; their N_a and the coefficients bitwise those of the full rows), then slots
+        of value zero (on the id of its last node). A row too short for its support is
         lengthened to it and the call made again, so that any capacity gives the same
         functions; the solver passes each point's last support size with ``CAPACITY_SLACK``
         slots more, so that the rows hold ~45 instead of the ~65 candidates of a Verlet list.
@@ -155,20 +175,32 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
         kept = np.zeros(m, dtype=np.intc)
         active = np.ones(m, dtype=np.intc) if skip is None else _skip_mask(skip, m)
         transform = _NO_METRIC if metric is None else _metric(metric, m)
+        buffers = (None,) * 6 if out is None else tuple(out)
+        if len(buffers) != 6:
+            raise ValueError(f"out must hold 6 buffers, got {len(buffers)}")
+        matrix = _buffer(buffers[2], (m, 3, 3), np.float64)
+        offset = _buffer(buffers[3], (m, 3), np.float64)
+        at_points = _buffer(buffers[4], (m, 3), np.float64)
+        at_nodes = _buffer(buffers[5], (len(nodes), 3), np.float64)
+        np.copyto(at_points, points)
+        np.copyto(at_nodes, nodes)
         while True:
             if capacity is None:
                 out_ptr, out_indices = indptr, _NO_INDICES
-                values, gradients = _outputs(out, len(indices))
+                values = _buffer(buffers[0], (len(indices),), np.float64)
             else:
                 out_ptr = np.zeros(m + 1, dtype=np.intc)
                 np.cumsum(capacity, out=out_ptr[1:])
-                values, gradients, out_indices = _compact_outputs(out, max(int(out_ptr[-1]), 1))
+                nout = max(int(out_ptr[-1]), 1)
+                values = _buffer(buffers[0], (nout,), np.float64)
+                out_indices = _buffer(buffers[1], (nout,), np.intc)
             _kernels.maxent_shape_functions(points.T, nodes.T, h, gamma, -np.log(tol0) / gamma,
                                             indptr, indices, active, int(metric is not None),
                                             transform.T, RESIDUAL_TOL, MAX_ITERATIONS,
                                             int(lam_retry is not None), retry.T,
                                             int(capacity is not None), out_ptr, out_indices,
-                                            lam.T, values, gradients.T, kept, iterations, status)
+                                            lam.T, values, matrix.T, offset.T, kept, iterations,
+                                            status)
             short = status == 5
             if not short.any():
                 break
@@ -176,15 +208,15 @@ def shape_functions(nodes, points, spacing, gamma=1.8, tol0=1e-6, *, neighbours=
             lam = np.zeros((m, 3)) if lam0 is None else _lam0(lam0, m)
         if capacity is not None:  # the kernel had at least one slot; the rows have out_ptr[-1]
             nout = int(out_ptr[-1])
-            indptr, indices = out_ptr, out_indices[:nout]
-            values, gradients = values[:nout], gradients[:nout]
+            indptr, indices, values = out_ptr, out_indices[:nout], values[:nout]
     failed = np.flatnonzero(status)
     if failed.size and strict:
         p = int(failed[0])
         reason = STATUS_TEXT[int(status[p])].format(it=MAX_ITERATIONS)
         raise ValueError(f"point {p} (x = {points[p].tolist()}): {reason}; "
                          f"{failed.size} points failed")
-    return ShapeFunctions(indptr, indices, values, gradients, lam, iterations, status, kept)
+    return ShapeFunctions(indptr, indices, values, matrix, offset, at_points, at_nodes, lam,
+                          iterations, status, kept)
 
 
 #: the kernel's metric, retry and compact-index arguments where there are none (not read)
@@ -205,17 +237,13 @@ def _capacity(capacity, m):
     return capacity
 
 
-def _compact_outputs(out, nout):
-    """The first ``nout`` entries of ``out = (values, gradients, indices)`` if they are
-    C-contiguous arrays (float64, float64 (., 3), np.intc) at least that long, else new ones."""
-    if out is not None and len(out) == 3:
-        values, gradients, indices = out
-        if (len(values) >= nout and gradients.shape[1:] == (3,) and len(gradients) >= nout
-                and len(indices) >= nout and values.dtype == gradients.dtype == np.float64
-                and indices.dtype == np.intc and values.flags.c_contiguous
-                and gradients.flags.c_contiguous and indices.flags.c_contiguous):
-            return values[:nout], gradients[:nout], indices[:nout]
-    return np.empty(nout), np.empty((nout, 3)), np.empty(nout, dtype=np.intc)
+def _buffer(array, shape, dtype):
+    """The first ``shape[0]`` rows of ``array`` if it is a C-contiguous array of ``dtype`` and
+    trailing shape ``shape[1:]`` with at least that many, else a new array of ``shape``."""
+    if (isinstance(array, np.ndarray) and array.dtype == dtype and array.shape[1:] == shape[1:]
+            and len(array) >= shape[0] and array.flags.c_contiguous):
+        return array[:shape[0]]
+    return np.empty(shape, dtype=dtype)
 
 
 def _metric(metric, m):
@@ -227,18 +255,6 @@ def _metric(metric, m):
         bad = int(np.flatnonzero(~np.isfinite(metric).reshape(m, 9).all(1))[0])
         raise ValueError(f"metric must be finite; metric[{bad}] is not")
     return metric
-
-
-def _outputs(out, nnz):
-    """``out`` if it is a pair of C-contiguous float64 arrays of shapes (nnz,) and (nnz, 3)."""
-    if out is not None:
-        values, gradients = out
-        if (values.shape == (nnz,) and gradients.shape == (nnz, 3)
-                and values.dtype == gradients.dtype == np.float64
-                and values.flags.c_contiguous and gradients.flags.c_contiguous
-                and not np.shares_memory(values, gradients)):
-            return values, gradients
-    return np.empty(nnz), np.empty((nnz, 3))
 
 
 def _check_neighbour_counts(indptr, radius):
@@ -298,9 +314,10 @@ def _csr(neighbours, m, n):
                          f"got {indptr.shape} and {indices.shape}")
     if indptr[0] != 0 or indptr[-1] != len(indices) or (np.diff(indptr) < 0).any():
         raise ValueError(f"neighbours: indptr must rise from 0 to len(indices) = {len(indices)}")
-    if indices.size and (indices.min() < 0 or indices.max() >= n):
-        raise ValueError(f"neighbours: indices must lie in [0, {n}), got [{indices.min()}, "
-                         f"{indices.max()}]")
+    if indices.size:
+        low, high = _kernels.index_range(indices)  # one parallel pass: it runs every step
+        if low < 0 or high >= n:
+            raise ValueError(f"neighbours: indices must lie in [0, {n}), got [{low}, {high}]")
     return indptr, indices
 
 

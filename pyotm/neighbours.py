@@ -196,10 +196,8 @@ def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: 
     points = np.ones(m, dtype=np.intc) if points is None else points.astype(np.intc)
     if not (m and targets.any() and points.any()):
         return 0
-    near = targets.astype(bool)[:, None]
-    low, cell, dims, lo, hi = _bound_grid(x_targets.min(axis=0, where=near, initial=np.inf),
-                                          x_targets.max(axis=0, where=near, initial=-np.inf),
-                                          reach, n)
+    low, high = _kernels.bounding_box(x_targets.T, targets)  # of the targets, in parallel
+    low, cell, dims, lo, hi = _bound_grid(low, high, reach, n)
     slack = np.ascontiguousarray(np.atleast_1d(np.asarray(slack, dtype=np.float64)))
     exceeded = np.zeros(1, dtype=np.intc)
     _kernels.displacement_exceeds(x_targets.T, x_targets_reference.T, targets, x.T,

@@ -671,28 +671,35 @@ class Simulation:
         metric[intact] = np.linalg.inv(mp.F[intact]) * mp.stretch_max[intact, None, None]
         return metric
 
-    def _shape_buffers(self, nnz: int, compact: bool) -> tuple[np.ndarray, ...]:
-        """Arrays ``values (nnz,)``, ``gradients (nnz, 3)`` and, for compact rows, ``indices
-        (nnz,)`` for the next shape functions: views of one set of buffers kept between steps
-        (for compact rows the whole set, whose first entries the rows take) and overwritten in
-        place (nothing reads the previous functions once the update starts:
-        :meth:`_release_shape` took what the update needs of them). When the rows come within
-        half the headroom of them, or need much less (the first compact rows after the Verlet
-        rows of a restore), the old set is released before one ``BUFFER_HEADROOM`` larger than
-        needed is made, so that two never coexist. So ``self.shape`` stays valid until the next
-        update, not beyond: a caller that keeps shape functions across steps copies them.
+    def _shape_buffers(self, nnz: int, compact: bool) -> tuple[np.ndarray | None, ...]:
+        """The ``out`` buffers of the next shape functions (``maxent.shape_functions``): the
+        slots' ``values (nnz,)`` and, for compact rows, ``indices (nnz,)``, views of one pair
+        kept between steps (for compact rows the whole pair, whose first entries the rows
+        take), and the points' gradient coefficients and the positions they hold, kept while
+        the numbers of points and nodes stay. All are overwritten in place (nothing reads the
+        previous functions once the update starts: :meth:`_release_shape` took what the update
+        needs of them). When the rows come within half the headroom of the slots, or need much
+        less (the first compact rows after the Verlet rows of a restore), the old pair is
+        released before one ``BUFFER_HEADROOM`` larger than needed is made, so that two never
+        coexist. So ``self.shape`` stays valid until the next update, not beyond: a caller that
+        keeps shape functions across steps copies them.
         """
         buffers = getattr(self, "_buffers", None)
         if (buffers is None or len(buffers[0]) < nnz * (1 + 0.5 * BUFFER_HEADROOM)
                 or len(buffers[0]) > (1 + 2 * BUFFER_HEADROOM) * nnz + 1
-                or (compact and buffers[2] is None)):
-            self._buffers = buffers = None  # the old set goes before the new one is made
+                or (compact and buffers[1] is None)):
+            self._buffers = buffers = None  # the old pair goes before the new one is made
             capacity = int(nnz * (1 + BUFFER_HEADROOM)) + 1
-            self._buffers = buffers = (np.empty(capacity), np.empty((capacity, 3)),
+            self._buffers = buffers = (np.empty(capacity),
                                        np.empty(capacity, dtype=np.intc) if compact else None)
-        if compact:  # the whole set: rows lengthened within the call still fit in its headroom
-            return buffers
-        return buffers[0][:nnz], buffers[1][:nnz]
+        m, n = len(self.material_points), len(self.nodes)
+        points = getattr(self, "_point_buffers", None)
+        if points is None or len(points[0]) != m or len(points[3]) != n:
+            self._point_buffers = points = (np.empty((m, 3, 3)), np.empty((m, 3)),
+                                            np.empty((m, 3)), np.empty((n, 3)))
+        if compact:  # the whole pair: rows lengthened within the call still fit in its headroom
+            return (*buffers, *points)
+        return (buffers[0][:nnz], None, *points)
 
     # ---------------------------------------------------------------- derived quantities
     def _lumped_speed_squared(self, shape, rows: np.ndarray) -> np.ndarray:
@@ -823,7 +830,8 @@ class Simulation:
         """Let go of the per-point work arrays of this rank's points: the shape functions, their
         buffers and warm-start copies, the nodal lists."""
         self.shape = None
-        self._buffers = self._metric = self._lam_last = self._lumped = None
+        self._buffers = self._point_buffers = None
+        self._metric = self._lam_last = self._lumped = None
         self._support_size = None
         self.neighbourhoods.release()
 

@@ -7,6 +7,7 @@ import reference_assembly as ref
 from pyotm import assembly
 from pyotm._threads import using_threads
 from pyotm.material import NeoHookean
+from pyotm.maxent import ShapeFunctions
 from pyotm.neighbours import NodalNeighbourhoods
 
 
@@ -17,12 +18,34 @@ def random_problem():
     x_nodes = rng.random((n, 3))
     x_points = rng.random((m, 3))
     nb = NodalNeighbourhoods(skin=0.0)
-    nb.update(x_nodes, x_points, np.full(m, 0.25))
+    nb.update(x_nodes, x_points, np.full(m, 0.4))
+    assert np.diff(nb.indptr).min() >= 8  # every point well inside its nodes
 
-    class Shape:  # random CSR values and gradients with the neighbourhoods' structure
-        indptr, indices = nb.indptr, nb.indices
-        values = rng.random(len(nb.indices))
-        gradients = rng.normal(size=(len(nb.indices), 3))
+    # Random shape functions with the neighbourhoods' structure and the identities of max-ent
+    # ones that the kinematics kernel uses: each row's values sum to one, its gradients (the
+    # coefficients' affine form at the positions of evaluation, nodes moved off x_nodes) to zero.
+    rows = ref.rows_of(nb.indptr)
+    values = rng.random(len(nb.indices))
+    values /= np.bincount(rows, weights=values, minlength=m)[rows]
+    x_shape_nodes = x_nodes + 0.01 * rng.normal(size=x_nodes.shape)
+    d = x_points[rows] - x_shape_nodes[nb.indices]
+    moment = np.zeros((m, 3))  # sum_a N_a (x_p - x_a)
+    np.add.at(moment, rows, values[:, None] * d)
+    spread = np.zeros((m, 3, 3))  # sum_a N_a (x_p - x_a) (x) (x_p - x_a) - moment (x) moment
+    np.add.at(spread, rows, values[:, None, None] * d[:, :, None] * d[:, None, :])
+    spread -= moment[:, :, None] * moment[:, None, :]
+    # G = -spread^-1 (that of max-ent: sum_a x_a (x) grad N_a = I at the positions of evaluation;
+    # regularised where a point has few nodes), perturbed by a tenth so that the gradients are
+    # not those of any max-ent functions
+    scale = np.trace(spread, axis1=1, axis2=2)[:, None, None] + 1e-6
+    matrix = -np.linalg.inv(spread + 0.1 * scale * np.eye(3))
+    noise = rng.normal(size=(m, 3, 3))
+    matrix = matrix + 0.1 * np.abs(matrix).max(axis=(1, 2))[:, None, None] * (
+        noise + np.swapaxes(noise, 1, 2))
+    offset = -np.einsum("pij,pj->pi", matrix, moment)
+    Shape = ShapeFunctions(nb.indptr, nb.indices, values, matrix, offset, x_points.copy(),
+                           x_shape_nodes, lam=np.zeros((m, 3)), iterations=np.zeros(m, np.intc),
+                           status=np.zeros(m, np.intc))
 
     stress = rng.normal(size=(m, 3, 3))
     stress = stress + np.swapaxes(stress, 1, 2)

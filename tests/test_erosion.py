@@ -10,6 +10,7 @@ from scipy.spatial import cKDTree
 
 import reference_erosion as ref
 from pyotm import _kernels
+from pyotm._threads import using_threads
 from pyotm.erosion import (C_3D, Eigenerosion, EpsilonNeighbours, discarded_points,
                            energy_release_rate, mass_budget, within_reach)
 from pyotm.state import MaterialPoints
@@ -307,6 +308,9 @@ def test_discarded_points_match_definition():
     discarded = discarded_points(indptr, indices, failed)
     assert np.array_equal(discarded, ref.discarded_points(indptr, indices, failed))
     assert 0 < discarded.sum() < failed.sum()
+    for threads in (1, 3):  # the threads mark the live nodes in columns of their own
+        with using_threads(threads):
+            assert np.array_equal(discarded_points(indptr, indices, failed), discarded)
     # A failed point with an empty neighbourhood has no node at all: it is discarded.
     assert np.all(discarded[failed & (np.diff(indptr) == 0)])
 

@@ -299,6 +299,8 @@ def _with(array, index, value):
     (dict(lam0=np.full((2, 3), np.nan)), "lam0"),
     (dict(neighbours=(np.array([0, 5]), np.arange(5))), "neighbours"),
     (dict(neighbours=(np.array([0, 5, 10]), np.arange(200, 210))), "neighbours"),
+    (dict(neighbours=(np.array([0, 5, 10]), np.arange(-1, 9))),
+     r"indices must lie in \[0, \d+\), got \[-1, 8\]"),
     (dict(neighbours=(np.array([0, 5, 4]), np.arange(5))), "neighbours"),
     (dict(neighbours=(np.array([0, 5, 8]), np.arange(8))), "point 1 has 3 neighbours"),
     (dict(points=np.array([[2.0, 2.0, 2.0], [50.0, 2.0, 2.0]]) * H), "point 1 has 0"),
@@ -500,9 +502,13 @@ def test_compact_rows_of_skipped_points_can_be_empty_and_buffers_are_reused(jitt
     skip[::3] = True
     capacity = np.where(skip, 0, full.support_size + 2).astype(np.intc)
     n = int(capacity.sum())
-    out = (np.empty(n + 10), np.empty((n + 10, 3)), np.empty(n + 10, dtype=np.intc))
+    m = len(points)
+    out = (np.empty(n + 10), np.empty(n + 10, dtype=np.intc), np.empty((m, 3, 3)),
+           np.empty((m, 3)), np.empty((m, 3)), np.empty((len(nodes), 3)))
     compact = maxent.shape_functions(nodes, points, spacing, skip=skip, capacity=capacity, out=out)
-    assert np.shares_memory(compact.values, out[0]) and np.shares_memory(compact.indices, out[2])
+    fields = ("values", "indices", "gradient_matrix", "gradient_offset", "points", "nodes")
+    assert all(np.shares_memory(getattr(compact, f), b) for f, b in zip(fields, out))
+    assert np.array_equal(compact.points, points) and np.array_equal(compact.nodes, nodes)
     assert np.all(np.diff(compact.indptr)[skip] == 0) and len(compact.values) == n
     with pytest.raises(ValueError, match="capacity must be >= 0"):
         maxent.shape_functions(nodes, points, spacing, capacity=capacity - 3)

@@ -33,52 +33,57 @@ def test_reused_buffers_give_the_results_of_fresh_arrays():
     for _ in range(30):
         reused.step()
         fresh.step()
-        buffers.append((reused.shape.values.ctypes.data, reused.shape.gradients.ctypes.data))
+        buffers.append((reused.shape.values.ctypes.data,
+                        reused.shape.gradient_matrix.ctypes.data))
         for a, b in ((reused.nodes.x, fresh.nodes.x), (reused.nodes.v, fresh.nodes.v),
                      (reused.material_points.F, fresh.material_points.F),
                      (reused.material_points.failed, fresh.material_points.failed),
                      (reused.discarded, fresh.discarded), (reused.shape.values, fresh.shape.values),
-                     (reused.shape.gradients, fresh.shape.gradients)):
+                     (reused.shape.gradient_matrix, fresh.shape.gradient_matrix),
+                     (reused.shape.gradient_offset, fresh.shape.gradient_offset)):
             assert np.array_equal(a, b)
         assert reused.discarded_kinetic_energy == fresh.discarded_kinetic_energy
     assert fresh.discarded_kinetic_energy > 0  # points were discarded while the nodes moved
-    # one pair of buffers, overwritten in place (the split bar never outgrows its first)
+    # one set of buffers, overwritten in place (the split bar never outgrows its first)
     assert len({v for v, _ in buffers}) == 1 and len({g for _, g in buffers}) == 1
 
 
 def test_buffers_grow_once_with_headroom_and_the_old_pair_is_released():
-    """Rows that outgrow the buffers get a set BUFFER_HEADROOM larger; the old set is gone
+    """Rows that outgrow the buffers get a pair BUFFER_HEADROOM larger; the old pair is gone
     (``_release_shape``, at the lists' update, let go of the functions that viewed it); rows a
-    little smaller use the same set, rows much smaller (compact rows after the Verlet rows of
-    the construction) a smaller one."""
+    little smaller use the same pair, rows much smaller (compact rows after the Verlet rows of
+    the construction) a smaller one; the points' coefficients keep their buffers."""
     import gc
     import weakref
 
     from pyotm.solver import BUFFER_HEADROOM
 
     sim = split_bar()
-    values, gradients, _ = sim._buffers
+    values, _ = sim._buffers
+    coefficients = sim._point_buffers
     nnz = len(sim.shape.values)  # the Verlet rows of the construction
     assert len(values) == int(nnz * (1 + BUFFER_HEADROOM)) + 1
     old = weakref.ref(values)
-    del values, gradients
+    del values
     larger = len(sim._buffers[0]) + 1  # than the capacity
     sim._release_shape()
-    v, g = sim._shape_buffers(larger, False)
+    v, i, *points = sim._shape_buffers(larger, False)
     gc.collect()
     assert old() is None and sim.shape is None
-    assert v.shape == (larger,) and g.shape == (larger, 3)
+    assert v.shape == (larger,) and i is None  # no ids for the Verlet rows
     assert len(sim._buffers[0]) == int(larger * (1 + BUFFER_HEADROOM)) + 1
-    assert np.shares_memory(v, sim._buffers[0]) and np.shares_memory(g, sim._buffers[1])
-    assert sim._shape_buffers(larger - 10, False)[0].base is sim._buffers[0]  # the same set
-    assert sim._buffers[2] is None  # no ids for the Verlet rows
+    assert np.shares_memory(v, sim._buffers[0]) and sim._buffers[1] is None
+    assert all(a is b for a, b in zip(points, coefficients))  # the points' buffers stay
+    m, n = len(sim.material_points), len(sim.nodes)
+    assert [b.shape for b in points] == [(m, 3, 3), (m, 3), (m, 3), (n, 3)]
+    assert sim._shape_buffers(larger - 10, False)[0].base is sim._buffers[0]  # the same pair
     within = int(len(sim._buffers[0]) / (1 + 0.5 * BUFFER_HEADROOM)) + 1  # half the headroom
     sim._shape_buffers(within, False)
     assert len(sim._buffers[0]) == int(within * (1 + BUFFER_HEADROOM)) + 1
-    v, g, i = sim._shape_buffers(nnz // 2, True)  # compact rows: the whole (smaller) set
+    v, i, *_ = sim._shape_buffers(nnz // 2, True)  # compact rows: the whole (smaller) pair
     assert len(v) == int(nnz // 2 * (1 + BUFFER_HEADROOM)) + 1
-    assert all(a is b for a, b in zip((v, g, i), sim._buffers))
-    assert i.dtype == np.intc and g.shape == (len(v), 3)
+    assert all(a is b for a, b in zip((v, i), sim._buffers))
+    assert i.dtype == np.intc and i.shape == v.shape
 
 
 def test_discarded_kinetic_energy_is_the_lumped_nodal_energy(no_array_copies):
