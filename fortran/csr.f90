@@ -41,45 +41,23 @@ end subroutine nonzero_entries
 ! live(a) = 1 where node a (0-based indices) has a non-zero entry (any entry where has_values
 ! is 0) in the row of an intact point (failed(p) == 0), else 0.
 subroutine live_nodes(m, n, nnz, nv, indptr, indices, values, has_values, failed, live)
-  use omp_lib, only: omp_get_max_threads, omp_get_thread_num
   implicit none
   integer, intent(in) :: m, n, nnz, nv, has_values
   integer, intent(in) :: indptr(m + 1), indices(nnz), failed(m)
   real(8), intent(in) :: values(nv)
   integer, intent(inout) :: live(n)
-  integer :: p, k, t, nt
-  integer, allocatable :: mark(:, :)
+  integer :: p, k
 
-  ! each thread marks the nodes of its rows in a column of its own (threads that shared live
-  ! would race, and atomic writes to it were measured slower than one thread), then the
-  ! columns are or'ed node by node
-  nt = omp_get_max_threads()
-  allocate(mark(n, nt))
-  !$omp parallel private(p, k, t) num_threads(nt)
-  t = omp_get_thread_num() + 1
-  !$omp do schedule(static)
-  do k = 1, n  ! every column, whatever number of threads the region gets
-    mark(k, :) = 0
-  end do
-  !$omp end do
-  !$omp do schedule(static)
-  do p = 1, m
+  live = 0
+  do p = 1, m  ! serial: threads would race on live (benignly, but a race all the same)
     if (failed(p) /= 0) cycle
     do k = indptr(p) + 1, indptr(p + 1)
       if (has_values /= 0) then
         if (values(k) == 0d0) cycle
       end if
-      mark(indices(k) + 1, t) = 1
+      live(indices(k) + 1) = 1
     end do
   end do
-  !$omp end do
-  !$omp do schedule(static)
-  do k = 1, n
-    live(k) = maxval(mark(k, :))
-  end do
-  !$omp end do
-  !$omp end parallel
-  deallocate(mark)
 end subroutine live_nodes
 
 ! live(a) = 1 if node a lies in the list of an intact point (failed(p) == 0), else 0;

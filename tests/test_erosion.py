@@ -308,7 +308,7 @@ def test_discarded_points_match_definition():
     discarded = discarded_points(indptr, indices, failed)
     assert np.array_equal(discarded, ref.discarded_points(indptr, indices, failed))
     assert 0 < discarded.sum() < failed.sum()
-    for threads in (1, 3):  # the threads mark the live nodes in columns of their own
+    for threads in (1, 3):  # whatever the number of threads
         with using_threads(threads):
             assert np.array_equal(discarded_points(indptr, indices, failed), discarded)
     # A failed point with an empty neighbourhood has no node at all: it is discarded.
