@@ -5,6 +5,7 @@ import pytest
 from scipy.spatial.distance import cdist
 
 from pyotm import _kernels
+from pyotm._threads import using_threads
 from pyotm.neighbours import (CellList, NodalNeighbourhoods, displacement_exceeds,
                               local_displacement_bound)
 
@@ -157,6 +158,10 @@ def test_displacement_exceeds_counts_the_points_past_their_slack(seed, no_array_
     with no_array_copies():
         got = displacement_exceeds(x_targets, xt0, x, x0, reach, slack, targets, points)
     assert got == expected
+    for threads in (1, 3):  # the same count whatever the number of threads
+        with using_threads(threads):
+            assert displacement_exceeds(x_targets, xt0, x, x0, reach, slack, targets,
+                                        points) == expected
     assert displacement_exceeds(x_targets, xt0, x, x0, reach, 0.2, targets, points) == int(
         np.sum(points & (np.minimum(glob, local) > 0.2)))
     shift = np.array([0.3, -0.2, 0.1])
