@@ -70,10 +70,12 @@ def run_outputs(case_name: str) -> tuple[str, ...]:
 #: Peak resident memory of a run: a base (Python, numpy, scipy, VTK, the renderer) plus a cost
 #: per material point that covers its share of the nodes, the max-ent shape functions and
 #: their Verlet lists, the eigenerosion neighbourhoods and the solver's work arrays.  Measured
-#: (ru_maxrss, cap at tiny / default / 2 mm x 3 layers: 4.1e3 / 4.4e4 / 1.5e5 points, 348 / 496
-#: / 954 MB) at 3.7 to 4.4 kB per point; the estimate takes 5 kB and a 400 MB base.
+#: (peak resident set of whole runs, 2 threads, the cap at default / fine to 20 us / paper
+#: resumed at 18 us: 44,046 / 264,645 / 899,184 points, 284 / 866 / 2,462 MB, benchmarks/
+#: RESULTS.md, thirteenth session) at 2.55 kB a point over a 170 MB base; the estimate takes
+#: 3.5 kB and a 400 MB base.
 MEMORY_BASE_BYTES = 400e6
-MEMORY_BYTES_PER_POINT = 5e3
+MEMORY_BYTES_PER_POINT = 3.5e3
 
 
 def estimate_memory(n_material_points: float) -> float:

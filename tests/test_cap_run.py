@@ -547,7 +547,7 @@ def test_a_run_too_big_for_the_memory_is_refused_before_it_is_built(tmp_path, ca
     assert not (tmp_path / "big").exists()
     monkeypatch.setattr(pyotm_run, "available_memory", lambda: 0.3e9)
     assert cli.main([*TINY, "--out", str(tmp_path / "small")]) == 2
-    assert "need about 0.42 GB of memory; this machine has 0.3 GB" in one_line(capsys)
+    assert "need about 0.414 GB of memory; this machine has 0.3 GB" in one_line(capsys)
     monkeypatch.setattr(pyotm_run, "available_memory", lambda: None)  # not known: not refused
     pyotm_run.check_memory((1e9, 1e10), "test")
 
