@@ -5,11 +5,12 @@
 ! xs_p, xs_a the positions at which the functions were evaluated (x_shape_points, x_shape_nodes).
 
 ! Lumped nodal mass m_a = sum_p m_p N_a(x_p) and internal force f_a = -sum_p V_p sigma_p grad N_a(x_p)
-! (Algorithm 1, line 1), the force as -N_a (S_p (xs_p - xs_a) + s_p) with S_p = V_p sigma_p gmat_p
-! and s_p = V_p sigma_p gvec_p formed once a point. Scattered point by point (the CSR rows are read in storage order) into
-! nchunk partial sums, one per contiguous range of material points, which are then added node by
-! node in chunk order. A chunk is one OpenMP iteration and owns its slab work(:, :, c), so the
-! scatter is race-free, and the sums depend on nchunk but not on the thread count.
+! (Algorithm 1, line 1), the force as -N_a (S_p (xs_p - xs_a) + s_p) with S_p = V_p sigma_p
+! gmat_p and s_p = V_p sigma_p gvec_p formed once a point. Scattered point by point (the CSR
+! rows are read in storage order) into nchunk partial sums, one per contiguous range of
+! material points, which are then added node by node in chunk order. A chunk is one OpenMP
+! iteration and owns its slab work(:, :, c), so the scatter is race-free, and the sums depend
+! on nchunk but not on the thread count.
 ! work(1, a, c) is the mass, work(2:4, a, c) the force of chunk c at node a.
 subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gmat, gvec, &
                                 x_shape_points, x_shape_nodes, mass_weight, force_weight, stress, &

@@ -72,10 +72,10 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
     iterations(p) = 0
     status(p) = 0
     kept_count(p) = 0
+    gmat(:, :, p) = 0d0  ! the coefficients of a row of zeros, until the point converges
+    gvec(:, p) = 0d0
     if (active(p) == 0) then  ! an inactive point gets a row of zeros
       call zero_row(p, 0)
-      gmat(:, :, p) = 0d0
-      gvec(:, p) = 0d0
       cycle
     end if
     do k = indptr(p) + 1, indptr(p + 1)
@@ -94,8 +94,6 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
       if (kept > out_ptr(p + 1) - out_ptr(p)) then  ! too short: say so, zero it, keep lam
         status(p) = 5
         call zero_row(p, 0)
-        gmat(:, :, p) = 0d0
-        gvec(:, p) = 0d0
         cycle
       end if
     end if
@@ -125,10 +123,6 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
                                             gvec(:, p), status(p))
         end if
       end if
-    end if
-    if (status(p) /= 0) then
-      gmat(:, :, p) = 0d0
-      gvec(:, p) = 0d0
     end if
     do k = 1, kept
       q = slot(k)
@@ -318,11 +312,11 @@ end subroutine maxent_cholesky_solve
 
 ! The coefficients of grad N_a = N_a (gmat (x - x_a) + gvec) (A&O eq. 39, beta constant): with
 ! tt = T^T (the identity for an isotropic support), gmat = -T^T J^-1 T / h^2, made exactly
-! symmetric, and gvec = T^T J^-1 r / h; both zero and status = 3 where J is singular.
+! symmetric, and gvec = T^T J^-1 r / h; status = 3 (and both unset) where J is singular.
 subroutine maxent_gradient_coefficients(r, jac, h, tt, gmat, gvec, status)
   implicit none
   real(8), intent(in) :: r(3), jac(3, 3), h, tt(3, 3)
-  real(8), intent(out) :: gmat(3, 3), gvec(3)
+  real(8), intent(inout) :: gmat(3, 3), gvec(3)
   integer, intent(inout) :: status
   real(8) :: jinv(3, 3), e(3), a(3, 3)
   logical :: ok
@@ -334,8 +328,6 @@ subroutine maxent_gradient_coefficients(r, jac, h, tt, gmat, gvec, status)
     call maxent_cholesky_solve(jac, e, jinv(:, i), ok)
     if (.not. ok) then
       status = 3
-      gmat = 0.0d0
-      gvec = 0.0d0
       return
     end if
   end do

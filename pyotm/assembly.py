@@ -25,9 +25,10 @@ def nodal_mass_and_force(shape, mass_weight, force_weight, stress, nodal_mass, f
 
     ``mass_weight (M,)`` is ``m_p`` (zero for discarded points), ``force_weight (M,)`` is ``V_p``
     (zero for failed points); ``shape`` (:class:`pyotm.maxent.ShapeFunctions`) supplies the CSR
-    rows (``indptr``, ``indices``), values and the coefficients of the gradients. ``work`` is :func:`assembly_work` of N (allocated here when not given): the
-    points are scattered in ``ASSEMBLY_CHUNKS`` ranges into its slabs, which are then summed in
-    order, so the result is bitwise independent of the thread count.
+    rows (``indptr``, ``indices``), values and the coefficients of the gradients. ``work`` is
+    :func:`assembly_work` of N (allocated here when not given): the points are scattered in
+    ``ASSEMBLY_CHUNKS`` ranges into its slabs, which are then summed in order, so the result is
+    bitwise independent of the thread count.
     """
     if work is None:
         work = assembly_work(len(nodal_mass))
@@ -42,8 +43,9 @@ def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, ja
     """Algorithm 1, lines 4-5: move the material points with the nodes and update ``F`` and ``V``.
 
     ``shape`` holds the functions at the points' and nodes' last positions (``shape.points``,
-    ``shape.nodes``), ``x_nodes`` the nodes' new ones. ``x_points``, ``F_new``, ``volume``, ``jacobian = det(dF)`` and the smallest and largest
-    principal stretches of ``F_new`` (``stretch_min``, ``stretch_max``) are written in place.
+    ``shape.nodes``), ``x_nodes`` the nodes' new ones. ``x_points``, ``F_new``, ``volume``,
+    ``jacobian = det(dF)`` and the smallest and largest principal stretches of ``F_new``
+    (``stretch_min``, ``stretch_max``) are written in place.
     """
     _kernels.material_point_kinematics(shape.indptr, shape.indices, shape.values,
                                        shape.gradient_matrix.T, shape.gradient_offset.T,

@@ -71,9 +71,9 @@ def run_outputs(case_name: str) -> tuple[str, ...]:
 #: per material point that covers its share of the nodes, the max-ent shape functions and
 #: their Verlet lists, the eigenerosion neighbourhoods and the solver's work arrays.  Measured
 #: (peak resident set of whole runs, 2 threads, the cap at default / fine to 20 us / paper
-#: resumed at 18 us: 44,046 / 264,645 / 899,184 points, 284 / 866 / 2,462 MB, benchmarks/
-#: RESULTS.md, thirteenth session) at 2.55 kB a point over a 170 MB base; the estimate takes
-#: 3.5 kB and a 400 MB base.
+#: resumed at 18 us: 44,046 / 264,645 / 899,184 points, 284 / 866 / 2,462 MB; benchmarks/
+#: RESULTS.md) at 2.55 kB a point over a 170 MB base; the estimate takes 3.5 kB and a 400 MB
+#: base.
 MEMORY_BASE_BYTES = 400e6
 MEMORY_BYTES_PER_POINT = 3.5e3
 
