@@ -12,3 +12,12 @@ subroutine get_max_threads(n)
   integer, intent(out) :: n
   n = omp_get_max_threads()
 end subroutine get_max_threads
+
+subroutine get_affinity_policy(policy)
+  ! The thread affinity policy of the next parallel region (OpenMP's omp_proc_bind_kind:
+  ! 0 false, 1 true, 2 master/primary, 3 close, 4 spread).
+  use omp_lib, only: omp_get_proc_bind
+  implicit none
+  integer, intent(out) :: policy
+  policy = int(omp_get_proc_bind())
+end subroutine get_affinity_policy

@@ -16,7 +16,10 @@ import argparse
 import re
 import signal
 import sys
+import tomllib
 import warnings
+from contextlib import nullcontext
+from pathlib import Path
 
 from . import config as configuration
 from .errors import SimulationError, UserError
@@ -203,10 +206,30 @@ def _in_main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
+def _requested_threads(args) -> int | None:
+    """The OpenMP threads a ``pyotm run`` asks for, read before the kernels load: --threads,
+    else ``[run] threads`` of the recorded (resume) or given (--config) configuration. Files
+    that cannot be read give ``None`` here; the run itself reports them."""
+    if args.threads is not None:
+        return args.threads
+    path = Path(args.resume) / "config.toml" if args.resume else args.config
+    if path is None:
+        return None
+    try:
+        threads = tomllib.loads(Path(path).read_text()).get("run", {}).get("threads")
+    except (OSError, UnicodeError, tomllib.TOMLDecodeError, AttributeError):
+        return None
+    return threads if isinstance(threads, int) and not isinstance(threads, bool) else None
+
+
 def _main(args) -> int:
+    from .binding import pinned_if_alone
     from .launch import launched_ranks
     from .output.rundir import output_error
-    from .run import Interrupted
+
+    # the kernels load here, pinned to the cores where the run has them to itself (binding.py)
+    with pinned_if_alone(_requested_threads(args)) if args.command == "run" else nullcontext():
+        from .run import Interrupted
 
     out = None
     size, rank = launched_ranks()  # under mpiexec only rank 0 speaks; every rank exits alike

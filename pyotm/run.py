@@ -38,6 +38,7 @@ from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, check_run_dir, cl
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
 from ._threads import using_threads
+from .binding import proc_bind
 from .distributed import Ranks, check_ranks
 from .solver import Simulation
 
@@ -613,7 +614,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
         "n_nodes": len(sim.nodes), "n_material_points": n_points,
         "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": wall,
         "mp_steps_per_s": n_points * sim.step_count / wall if wall > 0 else None,
-        "threads": sim.threads, "mpi_ranks": sim.ranks.size,
+        "threads": sim.threads, "omp_proc_bind": proc_bind(), "mpi_ranks": sim.ranks.size,
         "mpi_payload_bytes_per_step": (sim.ranks.payload_bytes / sim.steps_here
                                        if sim.ranks.size > 1 and sim.steps_here else None),
         "mpi_rebalances": sim.rebalances,
