@@ -144,3 +144,13 @@ def test_the_launch_is_read_from_the_launchers_variables():
     assert launched_ranks({"OMPI_COMM_WORLD_SIZE": "4", "OMPI_COMM_WORLD_RANK": "3"}) == (4, 3)
     assert launched_ranks({"PMI_SIZE": "2", "PMI_RANK": "1"}) == (2, 1)
     assert launched_ranks({}) == (1, 0) and launched_ranks({"PMI_SIZE": "x"}) == (1, 0)
+
+
+@pytest.mark.parametrize("v_mid, shown", [(-0.2, "0 m/s"), (-0.0, "0 m/s"), (1786.697, "1787 m/s"),
+                                          (None, "n/a")])
+def test_the_cap_headline_rounds_the_witness_velocity_without_a_minus_zero(v_mid, shown):
+    from pyotm.cases.cap import headline
+
+    text = headline({"v_mid_final_m_per_s": v_mid, "witness_eroded": False, "n_fragments": 1,
+                     "eroded_mass_fraction": 0.0})
+    assert text.startswith(f"witness velocity {shown},"), text

@@ -86,8 +86,8 @@ def describe_resolution(config: dict) -> str:
 
 
 def headline(summary: dict) -> str:
-    v_mid = summary["v_mid_final_m_per_s"]
-    return (f"witness velocity {'n/a' if v_mid is None else f'{v_mid:.0f} m/s'}"
+    v_mid = summary["v_mid_final_m_per_s"]  # rounded to an int: a ring at rest prints 0, not -0
+    return (f"witness velocity {'n/a' if v_mid is None else f'{round(v_mid)} m/s'}"
             f"{' (witness ring eroded)' if summary['witness_eroded'] else ''}, "
             f"{summary['n_fragments']} fragments, eroded mass {summary['eroded_mass_fraction']:.1%}")
 
