@@ -33,8 +33,8 @@ from .observers import EnergyBalance, RunEnd
 from .output.checkpoint import (CHECKPOINT, MANIFEST as CHECKPOINT_MANIFEST, PIECES_DIR,
                                 find_checkpoint, load_checkpoint, remove_distributed_checkpoint,
                                 save_checkpoint, save_distributed_checkpoint)
-from .output.rundir import (FRAMES_DIR, RUN_LOG, atomic_write, check_run_dir, close_run_log,
-                            on_ranks, open_run_dir, output_error, setup_run_log)
+from .output.rundir import (FRAMES_DIR, RUN_LOG, RunDirectory, atomic_write, check_run_dir,
+                            close_run_log, on_ranks, open_run_dir, output_error, setup_run_log)
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
 from ._threads import using_threads
@@ -470,6 +470,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         if ranks.size > 1:  # the other ranks wait in a collective of the step: end them all
             print(f"pyotm: the simulation stopped on MPI rank {ranks.rank}: {exc}; the last good "
                   f"checkpoint and frames are kept", file=sys.stderr, flush=True)
+            _summarise_failed_rank(sim, case, config, run_dir, error, accounting.totals())
             ranks.abort(3)
     except Interrupted as stop:
         stop.run_dir = out
@@ -632,6 +633,31 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
     report.make_report(out)
     log.info("run %s: %s", status, get_case(config["case"]["name"]).headline_text(summary))
     return summary
+
+
+def _summarise_failed_rank(sim, case, config, run_dir: Path, error: str, totals: dict) -> None:
+    """summary.json of a distributed run that failed on this rank, written by it before it ends
+    every rank (the others wait in a collective, so the body cannot be gathered): the status,
+    the error, the rank, where the run stopped and its parameters; not the observers' entries,
+    which need the whole body, nor the report. A rank that cannot write it says so in the log
+    and ends the run all the same."""
+    summary = {
+        "status": "failed", "error": error, "failed_on_mpi_rank": sim.ranks.rank,
+        "n_nodes": len(sim.nodes), "n_material_points": sim.n_points,
+        "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": totals["wall_time_s"],
+        "threads": sim.threads, "omp_proc_bind": proc_bind(), "mpi_ranks": sim.ranks.size,
+        "pyotm_version": __version__,
+        "reference": case.reference, "parameters": {"config": config, **case.parameters},
+    }
+    try:
+        with contextlib.ExitStack() as stack:
+            if not sim.ranks.is_root:  # rank 0 has the run directory open; the others record
+                stack.enter_context(RunDirectory(run_dir, lock=False))  # the file in its manifest
+            with atomic_write(run_dir / SUMMARY, "w") as handle:
+                json.dump(_finite_or_none(summary), handle, indent=2, default=_json_default,
+                          allow_nan=False)
+    except (OSError, TypeError, ValueError) as problem:
+        log.error("the summary of the failed run could not be written: %s", problem)
 
 
 def _finite_or_none(value):

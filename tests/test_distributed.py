@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import json
 import os
 import shutil
 import subprocess
@@ -30,6 +31,7 @@ import pytest
 from pyotm import cli
 from pyotm.distributed import Partition, Ranks
 from pyotm.errors import UserError
+from pyotm.output.rundir import MANIFEST
 
 RTOL = 1e-9
 #: the tiny cap to this end time [us]: erosion starts at about 5 us
@@ -189,6 +191,12 @@ def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path):
     assert done.returncode != 0
     assert "the simulation stopped on MPI rank 1: constitutive update of material point 7" \
         in done.stderr
+    # the failing rank wrote the summary, and recorded it as pyotm's in the run directory
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "failed" and summary["failed_on_mpi_rank"] == 1, summary
+    assert "material point 7" in summary["error"] and summary["mpi_ranks"] == 2
+    assert summary["n_steps"] == 5 and summary["parameters"]["config"]["case"]["name"] == "cap"
+    assert "summary.json" in (tmp_path / "run" / MANIFEST).read_text().splitlines()
 
 
 @needs_mpi
