@@ -197,6 +197,9 @@ def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path):
     assert "material point 7" in summary["error"] and summary["mpi_ranks"] == 2
     assert summary["n_steps"] == 5 and summary["parameters"]["config"]["case"]["name"] == "cap"
     assert "summary.json" in (tmp_path / "run" / MANIFEST).read_text().splitlines()
+    from pyotm.report import make_report  # and the report of the run reads it
+
+    assert "status: failed" in make_report(tmp_path / "run").read_text()
 
 
 @needs_mpi
