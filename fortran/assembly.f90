@@ -11,10 +11,13 @@
 ! material points, which are then added node by node in chunk order. A chunk is one OpenMP
 ! iteration and owns its slab work(:, :, c), so the scatter is race-free, and the sums depend
 ! on nchunk but not on the thread count.
-! work(1, a, c) is the mass, work(2:4, a, c) the force of chunk c at node a.
+! work(1, a, c) is the mass, work(2:4, a, c) the force of chunk c at node a, work(5, a, c) the
+! number of its intact points (force_weight /= 0) with N_a /= 0 at them: summed, intact(a) is
+! what the discard test needs of the nodes (a node is live where intact(a) > 0), counted in the
+! pass that reads every entry anyway instead of a serial pass of its own (solver.Simulation.fail).
 subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gmat, gvec, &
                                 x_shape_points, x_shape_nodes, mass_weight, force_weight, stress, &
-                                work, nodal_mass, force)
+                                work, nodal_mass, force, intact)
   implicit none
   integer, intent(in) :: n, m, nnz, nchunk
   integer, intent(in) :: indptr(m + 1), indices(nnz)
@@ -23,10 +26,10 @@ subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gmat
   real(8), intent(in) :: mass_weight(m)     ! m_p, zero for discarded points
   real(8), intent(in) :: force_weight(m)    ! V_p, zero for failed points
   real(8), intent(in) :: stress(3, 3, m)    ! symmetric, so the transpose convention is moot
-  real(8), intent(inout) :: work(4, n, nchunk), nodal_mass(n), force(3, n)
+  real(8), intent(inout) :: work(5, n, nchunk), nodal_mass(n), force(3, n), intact(n)
   integer :: a, c, k, p, lo, hi
-  real(8) :: sg(3, 3), sv(3), xp(3), d(3), mp, vp
-  !$omp parallel do private(a, c, k, p, lo, hi, sg, sv, xp, d, mp, vp) schedule(static)
+  real(8) :: sg(3, 3), sv(3), xp(3), d(3), mp, vp, one
+  !$omp parallel do private(a, c, k, p, lo, hi, sg, sv, xp, d, mp, vp, one) schedule(static)
   do c = 1, nchunk
     work(:, :, c) = 0d0
     lo = int((int(c - 1, 8) * m) / nchunk) + 1
@@ -34,6 +37,7 @@ subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gmat
     do p = lo, hi
       mp = mass_weight(p)
       vp = force_weight(p)
+      one = merge(1d0, 0d0, vp /= 0d0)  ! an intact point counts on its nodes
       sg = vp * matmul(stress(:, :, p), gmat(:, :, p))
       sv = vp * matmul(stress(:, :, p), gvec(:, p))
       xp = x_shape_points(:, p)
@@ -43,6 +47,7 @@ subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gmat
         d = xp - x_shape_nodes(:, a)
         work(1, a, c) = work(1, a, c) + mp * values(k)
         work(2:4, a, c) = work(2:4, a, c) - values(k) * (matmul(sg, d) + sv)
+        work(5, a, c) = work(5, a, c) + one
       end do
     end do
   end do
@@ -51,9 +56,11 @@ subroutine nodal_mass_and_force(n, m, nnz, nchunk, indptr, indices, values, gmat
   do a = 1, n
     nodal_mass(a) = work(1, a, 1)
     force(:, a) = work(2:4, a, 1)
+    intact(a) = work(5, a, 1)
     do c = 2, nchunk
       nodal_mass(a) = nodal_mass(a) + work(1, a, c)
       force(:, a) = force(:, a) + work(2:4, a, c)
+      intact(a) = intact(a) + work(5, a, c)
     end do
   end do
   !$omp end parallel do

@@ -60,6 +60,25 @@ subroutine live_nodes(m, n, nnz, nv, indptr, indices, values, has_values, failed
   end do
 end subroutine live_nodes
 
+! intact(a) -= 1 for each non-zero entry (node a, 0-based) of the rows (0-based) given: the
+! count of intact points on each node of nodal_mass_and_force (fortran/assembly.f90) made that
+! of the points still intact after the failure of those rows' points (serial: few rows a step;
+! the counts are whole numbers, exact in real(8)).
+subroutine remove_from_count(m, n, nnz, nrows, indptr, indices, values, rows, intact)
+  implicit none
+  integer, intent(in) :: m, n, nnz, nrows
+  integer, intent(in) :: indptr(m + 1), indices(nnz), rows(nrows)
+  real(8), intent(in) :: values(nnz)
+  real(8), intent(inout) :: intact(n)
+  integer :: i, k, p
+  do i = 1, nrows
+    p = rows(i) + 1
+    do k = indptr(p) + 1, indptr(p + 1)
+      if (values(k) /= 0d0) intact(indices(k) + 1) = intact(indices(k) + 1) - 1d0
+    end do
+  end do
+end subroutine remove_from_count
+
 ! live(a) = 1 if node a lies in the list of an intact point (failed(p) == 0), else 0;
 ! unconnected(p) = 1 if p has failed and no node of its list is live, else 0. With
 ! has_values /= 0 only the entries whose value is not 0 count (values(nv), nv = nnz: the max-ent

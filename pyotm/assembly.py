@@ -16,10 +16,11 @@ ASSEMBLY_CHUNKS = 16
 
 def assembly_work(n_nodes: int) -> np.ndarray:
     """The work array of :func:`nodal_mass_and_force` for ``n_nodes`` nodes (kept between steps)."""
-    return np.empty((ASSEMBLY_CHUNKS, n_nodes, 4))
+    return np.empty((ASSEMBLY_CHUNKS, n_nodes, 5))
 
 
-def nodal_mass_and_force(shape, mass_weight, force_weight, stress, nodal_mass, force, work=None):
+def nodal_mass_and_force(shape, mass_weight, force_weight, stress, nodal_mass, force, work=None,
+                         intact=None):
     """Lumped mass ``m_a = sum_p m_p N_a(x_p)`` and internal force
     ``f_a = -sum_p V_p sigma_p grad N_a(x_p)``, written into ``nodal_mass (N,)`` and ``force (N, 3)``.
 
@@ -28,14 +29,18 @@ def nodal_mass_and_force(shape, mass_weight, force_weight, stress, nodal_mass, f
     rows (``indptr``, ``indices``), values and the coefficients of the gradients. ``work`` is
     :func:`assembly_work` of N (allocated here when not given): the points are scattered in
     ``ASSEMBLY_CHUNKS`` ranges into its slabs, which are then summed in order, so the result is
-    bitwise independent of the thread count.
+    bitwise independent of the thread count. ``intact (N,)``, optional, receives at each node
+    the number of intact points (``force_weight != 0``) whose shape function on it is not zero:
+    the live nodes of the discard test are those where it is positive (counted in the same pass).
     """
     if work is None:
         work = assembly_work(len(nodal_mass))
+    if intact is None:
+        intact = np.empty(len(nodal_mass))
     _kernels.nodal_mass_and_force(shape.indptr, shape.indices, shape.values,
                                   shape.gradient_matrix.T, shape.gradient_offset.T,
                                   shape.points.T, shape.nodes.T, mass_weight, force_weight,
-                                  stress.T, work.T, nodal_mass, force.T)
+                                  stress.T, work.T, nodal_mass, force.T, intact)
 
 
 def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, jacobian,

@@ -444,14 +444,22 @@ def discarded_points(indptr, indices, failed, previously_discarded=None, values=
 
 
 def unconnected_failed(indptr, indices, failed, previously_discarded, values, n_nodes: int,
-                       combine_live=None) -> np.ndarray:
+                       combine_live=None, live=None) -> np.ndarray:
     """:func:`discarded_points` on arguments the caller has already made valid (the solver's
     own lists, every step): no O(nnz) checks of its own. ``combine_live``, optional: a function
     that makes the live nodes of these rows (an np.intc array of 0 and 1, changed in place) the
     live nodes of every rank (the points of a distributed run are split between ranks, the
-    nodes are not); it is called on every rank, whatever its rows."""
+    nodes are not); it is called on every rank, whatever its rows. ``live``, optional: the live
+    nodes already known (np.intc (N,), 1 where a non-zero entry of an intact point's row lies;
+    the solver counts them while it lumps the nodal forces); not with ``combine_live``."""
     m = len(failed)
-    live = np.empty(max(n_nodes, 1), dtype=np.intc)
+    given = live is not None
+    if given and combine_live is not None:
+        raise ValueError("give the live nodes or a function that combines them, not both")
+    if not given:
+        live = np.empty(max(n_nodes, 1), dtype=np.intc)
+    elif len(live) != n_nodes or live.dtype != np.intc:
+        raise ValueError(f"live must be {n_nodes} np.intc flags, got {len(live)} {live.dtype}")
     unconnected = np.zeros(m, dtype=np.intc)
     has_values = values is not None
     arguments = (indptr, indices if len(indices) else live,
@@ -463,8 +471,8 @@ def unconnected_failed(indptr, indices, failed, previously_discarded, values, n_
             live.fill(0)
         combine_live(live)
     if m:
-        _kernels.unconnected_failed_points(*arguments, int(combine_live is not None), live,
-                                           unconnected)
+        _kernels.unconnected_failed_points(*arguments, int(given or combine_live is not None),
+                                           live, unconnected)
     discarded = unconnected.astype(bool)
     if previously_discarded is not None:
         discarded |= previously_discarded

@@ -164,6 +164,8 @@ class Simulation:
         mp.stretch_max[...] = np.sqrt(stretch_squared[:, -1])
         self._force_external_previous = np.zeros_like(self.nodes.x)
         self._assembly_work = assembly.assembly_work(len(self.nodes.x))
+        self._intact = np.empty(len(self.nodes.x))  # intact points on each node (line 1)
+        self._intact_of = None  # the shape functions and failed flags _intact counted with
         self._support_size = None  # no support known yet: the first rows are the Verlet lists'
         self.update_neighbourhoods()
         self.update_shape_functions(recompute=True)
@@ -307,7 +309,9 @@ class Simulation:
             force_weight = np.where(mp.failed, 0.0, mp.volume)
             self.force = np.empty_like(nodes.x)
             assembly.nodal_mass_and_force(self.shape, mass_weight, force_weight, mp.stress,
-                                          nodes.mass, self.force, self._assembly_work)
+                                          nodes.mass, self.force, self._assembly_work,
+                                          self._intact)
+            self._intact_of = (self.shape, mp.failed.copy())  # for the discard test (fail)
             self._sum_nodal(nodes.mass, self.force)
             external = nodes.force_external
             self._force_external_previous[...] = external
@@ -538,7 +542,24 @@ class Simulation:
         shape = self.shape
         self._discard(unconnected_failed(shape.indptr, shape.indices, mp.failed, self.discarded,
                                          shape.values, len(self.nodes),
-                                         self.ranks.any_to_all if self.distributed else None))
+                                         self.ranks.any_to_all if self.distributed else None,
+                                         live=self._counted_live_nodes(shape)))
+
+    def _counted_live_nodes(self, shape) -> np.ndarray | None:
+        """The live nodes of the discard test (np.intc, 1 where an intact point's shape function
+        is not zero) from the count of intact points that line 1 made with the same functions,
+        less the points failed since; None where that count does not hold (another set of
+        functions, a distributed run, whose nodes count the points of every rank): the test
+        then finds them in a pass of its own. Bitwise the same set either way."""
+        counted = self._intact_of
+        if self.distributed or counted is None or counted[0] is not shape or not len(self._intact):
+            return None
+        since = np.flatnonzero(self.material_points.failed & ~counted[1]).astype(np.intc)
+        if len(since):
+            _kernels.remove_from_count(shape.indptr, shape.indices, shape.values, since,
+                                       self._intact)
+            counted[1][since] = True
+        return (self._intact > 0.0).astype(np.intc)
 
     def update_neighbourhoods(self) -> None:
         """Line 9: Verlet lists of the nodes around each material point (rebuilt when needed).
@@ -821,7 +842,7 @@ class Simulation:
         temporaries. The state (``nodes``, ``material_points``, ``state``) is untouched; a
         later :meth:`step` first makes them again as :meth:`restore` does, bitwise the same."""
         self._release_rows()
-        self._assembly_work = None
+        self._assembly_work = self._intact = None
         lists = getattr(self.problem.erosion, "neighbours", None)
         if lists is not None:
             lists.release()
@@ -831,13 +852,14 @@ class Simulation:
         buffers and warm-start copies, the nodal lists."""
         self.shape = None
         self._buffers = self._point_buffers = None
-        self._metric = self._lam_last = self._lumped = None
+        self._metric = self._lam_last = self._lumped = self._intact_of = None
         self._support_size = None
         self.neighbourhoods.release()
 
     def _remake_work_arrays(self) -> None:
         """The work arrays of :meth:`release_work_arrays` again, from the state."""
         self._assembly_work = assembly.assembly_work(len(self.nodes.x))
+        self._intact = np.empty(len(self.nodes.x))
         self.update_neighbourhoods()
         self.update_shape_functions(recompute=True)
 

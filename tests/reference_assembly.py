@@ -15,6 +15,14 @@ def nodal_mass_and_force(n, indptr, indices, values, gradients, mass_weight, for
     return mass, force
 
 
+def intact_points_per_node(n, indptr, indices, values, force_weight):
+    """The number of points with a non-zero force weight whose shape function on each node is
+    not zero (the count nodal_mass_and_force returns in ``intact``)."""
+    rows = rows_of(indptr)
+    counted = (values != 0) & (force_weight[rows] != 0)
+    return np.bincount(indices[counted], minlength=n).astype(np.float64)
+
+
 def material_point_kinematics(indptr, indices, values, gradients, x_nodes, F_old, volume):
     rows = rows_of(indptr)
     m = len(indptr) - 1

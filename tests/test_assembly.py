@@ -55,14 +55,19 @@ def random_problem():
 
 def test_nodal_mass_and_force_match_numpy(random_problem, no_array_copies):
     p = random_problem
-    mass, force = np.empty(p["n"]), np.empty((p["n"], 3))
+    mass, force, intact = np.empty(p["n"]), np.empty((p["n"], 3)), np.empty(p["n"])
+    volume = p["volume"].copy()
+    volume[::3] = 0.0  # failed points: no force, and they do not count as intact on the nodes
     with no_array_copies():
-        assembly.nodal_mass_and_force(p["shape"], p["mass"], p["volume"], p["stress"], mass, force,
-                                      assembly.assembly_work(p["n"]))
+        assembly.nodal_mass_and_force(p["shape"], p["mass"], volume, p["stress"], mass, force,
+                                      assembly.assembly_work(p["n"]), intact)
     m_ref, f_ref = ref.nodal_mass_and_force(p["n"], p["nb"].indptr, p["nb"].indices, p["shape"].values,
-                                            p["shape"].gradients, p["mass"], p["volume"], p["stress"])
+                                            p["shape"].gradients, p["mass"], volume, p["stress"])
     np.testing.assert_allclose(mass, m_ref, rtol=1e-13)
     np.testing.assert_allclose(force, f_ref, rtol=1e-12, atol=1e-12 * np.abs(f_ref).max())
+    counts = ref.intact_points_per_node(p["n"], p["nb"].indptr, p["nb"].indices,
+                                        p["shape"].values, volume)
+    assert np.array_equal(intact, counts) and 0 < counts.max()
 
 
 def test_nodal_gather_is_bitwise_independent_of_threads(random_problem):

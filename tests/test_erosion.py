@@ -12,7 +12,7 @@ import reference_erosion as ref
 from pyotm import _kernels
 from pyotm._threads import using_threads
 from pyotm.erosion import (C_3D, Eigenerosion, EpsilonNeighbours, discarded_points,
-                           energy_release_rate, mass_budget, within_reach)
+                           energy_release_rate, mass_budget, unconnected_failed, within_reach)
 from pyotm.state import MaterialPoints
 
 E, G_C, RHO = 193e9, 28_000.0, 8000.0  # 304L, Table 1
@@ -313,6 +313,15 @@ def test_discarded_points_match_definition():
             assert np.array_equal(discarded_points(indptr, indices, failed), discarded)
     # A failed point with an empty neighbourhood has no node at all: it is discarded.
     assert np.all(discarded[failed & (np.diff(indptr) == 0)])
+    # the live nodes given (as the solver counts them) give the same set
+    live = np.zeros(120, dtype=np.intc)
+    live[np.unique(indices[np.repeat(~failed, np.diff(indptr))])] = 1
+    assert np.array_equal(unconnected_failed(indptr, indices, failed, None, None, 120, live=live),
+                          discarded)
+    with pytest.raises(ValueError, match="not both"):
+        unconnected_failed(indptr, indices, failed, None, None, 120, lambda x: None, live=live)
+    with pytest.raises(ValueError, match="120 np.intc"):
+        unconnected_failed(indptr, indices, failed, None, None, 120, live=live.astype(np.int64))
 
 
 def test_mass_is_conserved_through_erosion_and_discarding():

@@ -300,3 +300,39 @@ def test_nodes_without_mass_keep_their_velocity():
     assert np.all(sim.nodes.mass[massless] == 0)
     np.testing.assert_array_equal(sim.nodes.v[massless], v)
     np.testing.assert_allclose(sim.nodes.x[massless], x + dt * v, rtol=0, atol=1e-15)
+
+
+def test_the_live_nodes_counted_with_the_nodal_forces_are_those_of_the_discard_pass():
+    """The discard test takes its live nodes from the count of intact points that line 1 makes
+    in the nodal sums (less the points failed since, in eq. 5 of the same step): at every step
+    the same nodes as the pass over the rows (fortran/csr.f90, live_nodes), and a run that makes
+    them so gives bitwise the run that makes them by that pass."""
+    from pyotm import _kernels
+
+    counted, passed = split_bar(), split_bar()
+    passed._counted_live_nodes = lambda shape: None  # the pass of the discard test itself
+    own = counted._counted_live_nodes
+    agreed, failed_since = [], []
+
+    def checked(shape):
+        mp = counted.material_points
+        failed_since.append(int(np.count_nonzero(mp.failed & ~counted._intact_of[1])))
+        live = own(shape)
+        reference = np.empty(len(counted.nodes), dtype=np.intc)
+        _kernels.live_nodes(shape.indptr, shape.indices, shape.values, 1,
+                            mp.failed.astype(np.intc), reference)
+        agreed.append(live is not None and np.array_equal(live, reference))
+        return live
+
+    counted._counted_live_nodes = checked
+    discarded0 = int(np.count_nonzero(counted.discarded))
+    for _ in range(40):
+        counted.step()
+        passed.step()
+        assert np.array_equal(counted.discarded, passed.discarded)
+        assert np.array_equal(counted.material_points.failed, passed.material_points.failed)
+    assert len(agreed) == 40 and all(agreed)
+    assert sum(failed_since) > 0  # points failed between the count and the test: taken off
+    assert np.count_nonzero(counted.discarded) > discarded0  # and the test discarded some
+    assert counted.nodes.x.tobytes() == passed.nodes.x.tobytes()
+    assert counted.nodes.v.tobytes() == passed.nodes.v.tobytes()
