@@ -311,7 +311,8 @@ class Simulation:
             assembly.nodal_mass_and_force(self.shape, mass_weight, force_weight, mp.stress,
                                           nodes.mass, self.force, self._assembly_work,
                                           self._intact)
-            self._intact_of = (self.shape, mp.failed.copy())  # for the discard test (fail)
+            # for the discard test (fail) of this step; let go with the functions (_release_shape)
+            self._intact_of = (self.shape, mp.failed.copy())
             self._sum_nodal(nodes.mass, self.force)
             external = nodes.force_external
             self._force_external_previous[...] = external
@@ -593,7 +594,7 @@ class Simulation:
         at_risk = np.flatnonzero(mp.failed & ~self.discarded).astype(np.intc)
         self._lumped = at_risk, self._lumped_speed_squared(shape, at_risk)
         self._lam_last = None if shape is None else shape.lam
-        self.shape = None
+        self.shape = self._intact_of = None  # the count of line 1 held them too
 
     def update_shape_functions(self, recompute: bool = False) -> None:
         """Lines 10-11: max-ent shape functions and gradients at the new positions.

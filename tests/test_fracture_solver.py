@@ -336,3 +336,12 @@ def test_the_live_nodes_counted_with_the_nodal_forces_are_those_of_the_discard_p
     assert np.count_nonzero(counted.discarded) > discarded0  # and the test discarded some
     assert counted.nodes.x.tobytes() == passed.nodes.x.tobytes()
     assert counted.nodes.v.tobytes() == passed.nodes.v.tobytes()
+    # the count lets the step's shape functions go with the step: the next ones are not made
+    # beside them (at `paper` 0.5 GB more at a rebuild of the lists)
+    import gc
+    import weakref
+
+    last = weakref.ref(counted.shape)
+    counted.step()
+    gc.collect()
+    assert last() is None
