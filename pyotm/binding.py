@@ -34,7 +34,7 @@ def usable_cores() -> int:
     """The number of cores this process may run on (its affinity mask)."""
     try:
         return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
+    except (AttributeError, OSError):  # not Linux
         return os.cpu_count() or 1
 
 

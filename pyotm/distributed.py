@@ -115,11 +115,9 @@ class Ranks:
 
     def cores_per_rank(self) -> int:
         """The cores of this machine shared among the ranks running on it (at least 1)."""
-        import os
-        try:
-            cores = len(os.sched_getaffinity(0))
-        except (AttributeError, OSError):
-            cores = os.cpu_count() or 1
+        from .binding import usable_cores
+
+        cores = usable_cores()
         on_this_machine = 1
         if self.comm is not None:
             from mpi4py import MPI
