@@ -93,8 +93,9 @@ subroutine unconnected_failed_points(m, n, nnz, nv, indptr, indices, values, has
   integer, intent(inout) :: live(n), unconnected(m)
   integer :: p, k
 
-  ! live_given /= 0: live holds the live nodes already (those of every rank of a distributed
-  ! run, live_nodes on each and summed); otherwise they are found here from these rows
+  ! live_given /= 0: live holds the live nodes already (counted by nodal_mass_and_force in one
+  ! process; those of every rank of a distributed run, live_nodes on each and or'ed);
+  ! otherwise they are found here from these rows
   if (live_given == 0) call live_nodes(m, n, nnz, nv, indptr, indices, values, has_values, &
                                        failed, live)
   !$omp parallel do schedule(static) private(k)

@@ -311,8 +311,9 @@ class Simulation:
             assembly.nodal_mass_and_force(self.shape, mass_weight, force_weight, mp.stress,
                                           nodes.mass, self.force, self._assembly_work,
                                           self._intact)
-            # for the discard test (fail) of this step; let go with the functions (_release_shape)
-            self._intact_of = (self.shape, mp.failed.copy())
+            # for the discard test (fail) of this step, which a distributed run makes by a pass;
+            # let go with the functions (_release_shape)
+            self._intact_of = None if self.distributed else (self.shape, mp.failed.copy())
             self._sum_nodal(nodes.mass, self.force)
             external = nodes.force_external
             self._force_external_previous[...] = external
@@ -553,7 +554,7 @@ class Simulation:
         functions, a distributed run, whose nodes count the points of every rank): the test
         then finds them in a pass of its own. Bitwise the same set either way."""
         counted = self._intact_of
-        if self.distributed or counted is None or counted[0] is not shape or not len(self._intact):
+        if counted is None or counted[0] is not shape or not len(self._intact):
             return None
         since = np.flatnonzero(self.material_points.failed & ~counted[1]).astype(np.intc)
         if len(since):
