@@ -52,20 +52,24 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
   integer, intent(inout) :: out_indices(ni), kept_count(m)
   real(8), intent(inout) :: lam(3, m), values(nout), gmat(3, 3, m), gvec(3, m)
   integer, intent(inout) :: iterations(m), status(m)
-  integer :: p, k, kept, longest, first_try, q
-  real(8) :: lh(3), r(3), jac(3, 3), d(3)
+  integer :: p, k, kept, longest, first_try, q, first, count
+  real(8) :: lh(3), r(3), jac(3, 3), xp(3), hp, radius2
+  logical :: metric_given
   real(8), parameter :: identity(3, 3) = reshape([1d0, 0d0, 0d0, 0d0, 1d0, 0d0, 0d0, 0d0, 1d0], &
                                                  [3, 3])
-  real(8), allocatable :: dh(:, :), prior(:), nval(:)
+  real(8), allocatable :: dh(:, :), prior(:), nval(:), dc(:, :), d2(:)
   integer, allocatable :: slot(:)
 
+  metric_given = use_metric /= 0
+  radius2 = cutoff2
   longest = 0
   do p = 1, m
     longest = max(longest, indptr(p + 1) - indptr(p))
   end do
-  !$omp parallel private(p, k, kept, first_try, q, lh, r, jac, d, dh, prior, nval, slot)
+  !$omp parallel private(p, k, kept, first_try, q, first, count, lh, r, jac, xp, hp, dh, prior, &
+  !$omp&  nval, slot, dc, d2)
   allocate(dh(3, max(longest, 1)), prior(max(longest, 1)), nval(max(longest, 1)), &
-           slot(max(longest, 1)))
+           slot(max(longest, 1)), dc(3, max(longest, 1)), d2(max(longest, 1)))
   !$omp do schedule(dynamic, 64)
   do p = 1, m
     kept = 0
@@ -78,16 +82,35 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
       call zero_row(p, 0)
       cycle
     end if
-    do k = indptr(p) + 1, indptr(p + 1)
-      d = (x(:, p) - xa(:, indices(k) + 1)) / h(p)
-      if (use_metric /= 0) d = matmul(d, metric(:, :, p))
-      if (dot_product(d, d) <= cutoff2) then
-        kept = kept + 1
-        dh(:, kept) = d
-        slot(kept) = k
-      else if (use_compact == 0) then  ! a candidate outside the support: N_a = 0, grad N_a = 0
-        values(k) = 0d0
-      end if
+    ! The candidates within the support. First the scaled distances of every candidate (a loop
+    ! without dependences between its iterations), then the kept ones gathered into dh without
+    ! a branch on the distance: which node of a Verlet list lies outside is as good as random,
+    ! and a mispredicted branch per candidate cost as much as the distances. Rows of full length
+    ! start as zeros (the candidates outside keep N_a = 0, grad N_a = 0; the kept ones are
+    ! written after the Newton iteration).
+    first = indptr(p)
+    count = indptr(p + 1) - first
+    if (use_compact == 0) values(first + 1:first + count) = 0d0
+    xp = x(:, p)
+    hp = h(p)
+    do k = 1, count
+      q = indices(first + k) + 1
+      dc(1, k) = (xp(1) - xa(1, q)) / hp
+      dc(2, k) = (xp(2) - xa(2, q)) / hp
+      dc(3, k) = (xp(3) - xa(3, q)) / hp
+    end do
+    if (metric_given) then
+      do k = 1, count
+        dc(:, k) = matmul(dc(:, k), metric(:, :, p))
+      end do
+    end if
+    do k = 1, count
+      d2(k) = dc(1, k) * dc(1, k) + dc(2, k) * dc(2, k) + dc(3, k) * dc(3, k)
+    end do
+    do k = 1, count
+      dh(:, kept + 1) = dc(:, k)
+      slot(kept + 1) = first + k
+      kept = kept + merge(1, 0, d2(k) <= radius2)
     end do
     kept_count(p) = kept
     if (use_compact /= 0) then
@@ -139,7 +162,7 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
     if (use_compact /= 0) call zero_row(p, kept)
   end do
   !$omp end do
-  deallocate(dh, prior, nval, slot)
+  deallocate(dh, prior, nval, slot, dc, d2)
   !$omp end parallel
 contains
   ! The output slots of row p after the first `first` ones: value 0 (the id of
