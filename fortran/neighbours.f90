@@ -80,13 +80,30 @@ subroutine cell_window(x, r, axes, origin, cell, dims, lo, hi, empty)
   empty = any(lo > hi)
 end subroutine cell_window
 
-! Sort a(1:n) in increasing order (Shell sort, Ciura's gaps: rows hold tens to hundreds).
+! Sort a(1:n) of distinct values in increasing order. Up to `short` values by rank: each value
+! goes to 1 + the number of values below it, n^2 comparisons without a branch on the data (a
+! loop the compiler vectorises), faster for a row of tens than a sort whose every comparison
+! is a branch that the random order of the row mispredicts. Longer rows: Shell sort, Ciura's
+! gaps.
 subroutine sort_row(n, a)
   implicit none
   integer, intent(in) :: n
   integer, intent(inout) :: a(n)
-  integer, parameter :: gaps(9) = [1750, 701, 301, 132, 57, 23, 10, 4, 1]
-  integer :: g, gap, i, j, v
+  integer, parameter :: gaps(9) = [1750, 701, 301, 132, 57, 23, 10, 4, 1], short = 160
+  integer :: g, gap, i, j, v, rank, copy(short)
+
+  if (n <= short) then
+    copy(1:n) = a
+    do i = 1, n
+      v = copy(i)
+      rank = 1
+      do j = 1, n
+        rank = rank + merge(1, 0, copy(j) < v)
+      end do
+      a(rank) = v
+    end do
+    return
+  end if
 
   do g = 1, 9
     gap = gaps(g)
@@ -133,11 +150,10 @@ subroutine count_within(m, n, nv, npencil, ncell, x, xs, order, radius, visit, e
       do j = lo(2), hi(2)
         call pencil_range(npencil, ncell, dims, pencil_ptr, cell_i, start, lo(1), hi(1), j, l, &
                           first, last)
-        do k = first + 1, last
+        do k = first + 1, last  ! no branch on the distance (see fill_within)
           d = xs(:, k) - x(:, p)
-          if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) then
-            if (order(k) /= self) found = found + 1
-          end if
+          found = found + merge(1, 0, d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) &
+                        * merge(1, 0, order(k) /= self)
         end do
       end do
     end do
@@ -157,38 +173,58 @@ subroutine fill_within(m, n, nv, npencil, ncell, nnz, x, xs, order, radius, visi
   integer, intent(in) :: order(n), visit(nv), axes(3), dims(3), pencil_ptr(npencil + 1)
   integer, intent(in) :: cell_i(ncell), start(ncell + 1), indptr(m + 1)
   integer, intent(inout) :: indices(nnz)
-  integer :: v, p, k, j, l, self, next, first, last, lo(3), hi(3)
+  integer, parameter :: block = 256
+  integer :: v, p, k, k0, k1, j, l, self, found, length, longest, first, last, lo(3), hi(3)
+  integer :: inside(block)
   real(8) :: d(3), r2
   logical :: empty
+  integer, allocatable :: row(:)
 
-  !$omp parallel do schedule(dynamic, 256) &
-  !$omp private(p, k, j, l, self, next, first, last, lo, hi, d, r2, empty)
+  longest = 0
+  do p = 1, m
+    longest = max(longest, indptr(p + 1) - indptr(p))
+  end do
+  !$omp parallel private(v, p, k, k0, k1, j, l, self, found, length, first, last, lo, hi, d, r2, &
+  !$omp&  empty, inside, row)
+  allocate(row(longest + 1))
+  !$omp do schedule(dynamic, 256)
   do v = 1, nv
     p = visit(v) + 1
-    if (indptr(p + 1) == indptr(p)) cycle
+    length = indptr(p + 1) - indptr(p)
+    if (length == 0) cycle
     call cell_window(x(:, p), radius(p), axes, origin, cell, dims, lo, hi, empty)
     r2 = radius(p) * radius(p)
     self = -1
     if (exclude_self /= 0) self = p - 1
-    next = indptr(p)
+    ! Without a branch on the distance: every target of the cells is written to the next slot
+    ! of the row, and the row grows only by those inside (most of the cells' targets lie
+    ! outside the ball, at random, and a mispredicted branch each cost more than the distance).
+    ! The row has one slot more than its count, and never grows past its count.
+    found = 0
     do l = lo(3), hi(3)
       do j = lo(2), hi(2)
         call pencil_range(npencil, ncell, dims, pencil_ptr, cell_i, start, lo(1), hi(1), j, l, &
                           first, last)
-        do k = first + 1, last
-          d = xs(:, k) - x(:, p)
-          if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) then
-            if (order(k) /= self .and. next < indptr(p + 1)) then
-              next = next + 1
-              indices(next) = order(k)
-            end if
-          end if
+        do k0 = first + 1, last, block  ! in blocks: the tests (vectorised), then the row
+          k1 = min(last, k0 + block - 1)
+          do k = k0, k1
+            d = xs(:, k) - x(:, p)
+            inside(k - k0 + 1) = merge(1, 0, d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) &
+                                 * merge(1, 0, order(k) /= self)
+          end do
+          do k = k0, k1
+            row(found + 1) = order(k)
+            found = min(length, found + inside(k - k0 + 1))
+          end do
         end do
       end do
     end do
-    call sort_row(next - indptr(p), indices(indptr(p) + 1 : next))
+    indices(indptr(p) + 1:indptr(p) + found) = row(1:found)
+    call sort_row(found, indices(indptr(p) + 1:indptr(p) + found))
   end do
-  !$omp end parallel do
+  !$omp end do
+  deallocate(row)
+  !$omp end parallel
 end subroutine fill_within
 
 ! missing(p) = number of targets within radius(p) of point p that are not in its list
@@ -216,11 +252,11 @@ subroutine count_missing(m, n, nt, nv, npencil, ncell, nnz, x, xs, order, xt, ra
   do v = 1, nv
     p = visit(v) + 1
     r2 = radius(p) * radius(p)
-    do k = indptr(p) + 1, indptr(p + 1)
+    do k = indptr(p) + 1, indptr(p + 1)  ! no branch on the distance (see fill_within)
       q = indices(k) + 1
-      if (target_skip(q) /= 0) cycle
       d = xt(:, q) - x(:, p)
-      if (d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) missing(p) = missing(p) - 1
+      missing(p) = missing(p) - merge(1, 0, d(1) * d(1) + d(2) * d(2) + d(3) * d(3) <= r2) &
+                              * merge(1, 0, target_skip(q) == 0)
     end do
   end do
   !$omp end parallel do

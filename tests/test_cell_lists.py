@@ -72,6 +72,19 @@ def test_ball_search_equals_kdtree_on_a_random_cloud(cell_fraction):
     assert_same_csr(csr, kdtree_rows(nodes, points, radius))
 
 
+@pytest.mark.parametrize("radius", [0.12, 0.3])
+def test_ball_search_equals_kdtree_for_short_and_long_rows(radius):
+    """Rows of tens of targets (sorted by rank in the kernel) and of hundreds (Shell sort):
+    both come out increasing, and the sets are cKDTree's."""
+    rng = np.random.default_rng(7)
+    nodes, points = rng.random((4000, 3)), rng.random((300, 3))
+    radii = np.full(len(points), radius)
+    csr = within_radius(CellList(nodes, float(radius)), points, radii)
+    lengths = np.diff(csr[0])
+    assert (lengths.max() > 160) == (radius > 0.2)  # the rank sort takes rows of up to 160
+    assert_same_csr(csr, kdtree_rows(nodes, points, radii))
+
+
 def test_ball_search_equals_kdtree_where_distances_tie_with_the_radius():
     """On a lattice the distances of neighbours equal the radius (h, h sqrt 2) up to rounding:
     the test |d|^2 <= r^2 must be decided as cKDTree decides it."""
