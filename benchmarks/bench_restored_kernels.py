@@ -1,0 +1,123 @@
+"""The max-ent and cell-list kernels by themselves, on the state of a cap run's checkpoint.
+
+Reads ``RUN/checkpoint.npz`` (nodes, material points, their spacing, multipliers and failed /
+discarded flags) and times, ``--repeat`` times each (the minimum and the median are printed):
+
+- ``maxent``: ``maxent.shape_functions`` at the checkpoint's positions, from a warm start one
+  Newton iteration away (``lam0 (1 + 1e-6)``), on candidate lists of radius 1.1 x the support,
+  compact rows (the support sizes + 4), every output buffer given (as in the solver);
+- ``nodal build`` / ``nodal check``: the Verlet lists of the nodes (support x (1 + 0.15), the
+  solver's skin) built by ``within_radius`` and checked by ``count_missing`` at support x 1.075;
+- ``eps build`` / ``eps check``: the epsilon-lists of the intact points (``--epsilon`` [m], by
+  default the run's ``erosion.epsilon_m`` from its summary.json) and their check at 0.95 eps.
+
+Also prints an md5 of every result, so that two builds of the kernels (run the script in each
+venv, one after the other) can be shown to give the same functions and lists to the bit.
+
+    python benchmarks/bench_restored_kernels.py --dir RUN [--threads 2] [--repeat 5]
+                                                [--epsilon 1.158e-3]
+
+Prints one JSON line.
+"""
+
+import argparse
+import hashlib
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pyotm import maxent
+from pyotm._threads import using_threads
+from pyotm.neighbours import CELL_FRACTION, CellList, count_missing, within_radius
+
+
+def timed(fn, repeat):
+    """(min, median) wall time [s] of ``repeat`` calls, and the last result."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - start)
+    return (round(min(times), 4), round(float(np.median(times)), 4)), result
+
+
+def digest(*arrays) -> str:
+    h = hashlib.md5()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()[:12]
+
+
+def run_epsilon(run_dir: Path) -> float:
+    """The run's ball radius [m]: ``parameters.erosion.epsilon_m`` of its summary.json."""
+    try:
+        summary = json.loads((run_dir / "summary.json").read_text())
+        return float(summary["parameters"]["erosion"]["epsilon_m"])
+    except (OSError, KeyError, TypeError, ValueError):
+        raise SystemExit(f"{run_dir}/summary.json gives no parameters.erosion.epsilon_m: "
+                         "pass --epsilon") from None
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dir", required=True, type=Path, help="a cap run with a checkpoint")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--epsilon", type=float, default=None, help="ball radius [m]")
+    args = parser.parse_args()
+    epsilon = args.epsilon if args.epsilon is not None else run_epsilon(args.dir)
+    z = np.load(args.dir / "checkpoint.npz")
+    nodes, points = z["nodes/x"], z["material_points/x"]
+    h = z["material_points/spacing"]
+    discarded = z["material_points/discarded"].astype(bool)
+    failed = z["material_points/failed"].astype(bool)
+    lam0 = z["material_points/lam0"] * (1 + 1e-6)
+    support = maxent.support_radius(h)
+    out = {"dir": str(args.dir), "threads": args.threads, "points": len(points),
+           "nodes": len(nodes), "epsilon_m": epsilon}
+    with using_threads(args.threads):
+        live = np.flatnonzero(~discarded).astype(np.intc)
+        cells = CellList(nodes, CELL_FRACTION * float(np.median(support[live])))
+        visit = cells.visiting_order(points, live)
+
+        candidates = within_radius(cells, points, 1.1 * support, visit=visit)
+        first = maxent.shape_functions(nodes, points, h, neighbours=candidates, lam0=lam0,
+                                       skip=discarded, strict=False)
+        capacity = (first.support_size + 4).astype(np.intc)
+        m, slots = len(points), int(capacity.sum())
+        buffers = (np.zeros(slots), np.zeros(slots, np.intc), np.zeros((m, 3, 3)),
+                   np.zeros((m, 3)), np.zeros((m, 3)), np.zeros((len(nodes), 3)))
+        out["maxent_s"], shape = timed(lambda: maxent.shape_functions(
+            nodes, points, h, neighbours=candidates, lam0=lam0, skip=discarded, strict=False,
+            capacity=capacity, out=buffers), args.repeat)
+        out["maxent_md5"] = digest(shape.values, shape.indices, shape.gradient_matrix,
+                                   shape.gradient_offset, shape.lam, shape.iterations)
+        out["support_nodes_per_point"] = round(float(shape.support_size[live].mean()), 1)
+
+        radius = 1.15 * support
+        out["nodal_build_s"], (indptr, indices) = timed(
+            lambda: within_radius(cells, points, radius, visit=visit), args.repeat)
+        no_skip = np.zeros(len(nodes), dtype=np.intc)
+        out["nodal_check_s"], missing = timed(lambda: count_missing(
+            cells, points, nodes, 1.075 * support, indptr, indices, visit, no_skip), args.repeat)
+        out["nodal_md5"] = digest(indptr, indices, missing)
+        out["nodal_entries_per_point"] = round(len(indices) / max(len(live), 1), 1)
+
+        intact = np.flatnonzero(~failed).astype(np.intc)
+        balls = CellList(points[intact], CELL_FRACTION * epsilon, ids=intact)
+        order = balls.visiting_order(points, intact)
+        ball = np.full(len(points), epsilon)
+        out["eps_build_s"], (indptr, indices) = timed(lambda: within_radius(
+            balls, points, ball, exclude_self=True, visit=order), args.repeat)
+        out["eps_check_s"], missing = timed(lambda: count_missing(
+            balls, points, points, 0.95 * ball, indptr, indices, order, failed.astype(np.intc),
+            exclude_self=True), args.repeat)
+        out["eps_md5"] = digest(indptr, indices, missing)
+        out["eps_entries_per_point"] = round(len(indices) / max(len(intact), 1), 1)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
