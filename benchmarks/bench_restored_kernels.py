@@ -6,8 +6,9 @@ discarded flags) and times, ``--repeat`` times each (the minimum and the median 
 - ``maxent``: ``maxent.shape_functions`` at the checkpoint's positions, from a warm start one
   Newton iteration away (``lam0 (1 + 1e-6)``), on candidate lists of radius 1.1 x the support,
   compact rows (the support sizes + 4), every output buffer given (as in the solver);
-- ``nodal build`` / ``nodal check``: the Verlet lists of the nodes (support x (1 + 0.15), the
-  solver's skin) built by ``within_radius`` and checked by ``count_missing`` at support x 1.075;
+- ``nodal build`` / ``nodal check``: the Verlet lists of the nodes (support x (1 + skin), the
+  solver's default skin) built by ``within_radius`` and checked by ``count_missing`` at
+  support x (1 + skin / 2), as ``NodalNeighbourhoods`` builds and checks them;
 - ``eps build`` / ``eps check``: the epsilon-lists of the intact points (``--epsilon`` [m], by
   default the run's ``erosion.epsilon_m`` from its summary.json) and their check at 0.95 eps.
 
@@ -31,6 +32,7 @@ import numpy as np
 from pyotm import maxent
 from pyotm._threads import using_threads
 from pyotm.neighbours import CELL_FRACTION, CellList, count_missing, within_radius
+from pyotm.solver import Problem
 
 
 def timed(fn, repeat):
@@ -96,12 +98,13 @@ def main():
                                    shape.gradient_offset, shape.lam, shape.iterations)
         out["support_nodes_per_point"] = round(float(shape.support_size[live].mean()), 1)
 
-        radius = 1.15 * support
+        radius = (1 + Problem.skin) * support
         out["nodal_build_s"], (indptr, indices) = timed(
             lambda: within_radius(cells, points, radius, visit=visit), args.repeat)
         no_skip = np.zeros(len(nodes), dtype=np.intc)
         out["nodal_check_s"], missing = timed(lambda: count_missing(
-            cells, points, nodes, 1.075 * support, indptr, indices, visit, no_skip), args.repeat)
+            cells, points, nodes, (1 + 0.5 * Problem.skin) * support, indptr, indices, visit,
+            no_skip), args.repeat)
         out["nodal_md5"] = digest(indptr, indices, missing)
         out["nodal_entries_per_point"] = round(len(indices) / max(len(live), 1), 1)
 
