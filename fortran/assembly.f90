@@ -74,12 +74,14 @@ end subroutine nodal_mass_and_force
 ! (gmat_p is symmetric), one 3 x 3 sum a point;
 ! and the smallest and largest principal stretches of F_new (square roots of the eigenvalues
 ! of F F^T), which scale the CFL length and the max-ent spacing of the point.
+! A frozen point (frozen(p) /= 0: a discarded one, whose row is zeros) keeps its state:
+! F_new = F_old, jac = 1, and x_points, volume and the stretches are not written.
 subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gmat, gvec, &
-                                     x_shape_points, x_shape_nodes, x_nodes, x_points, f_old, &
-                                     f_new, volume, jac, stretch_min, stretch_max)
+                                     x_shape_points, x_shape_nodes, x_nodes, frozen, x_points, &
+                                     f_old, f_new, volume, jac, stretch_min, stretch_max)
   implicit none
   integer, intent(in) :: n, m, nnz
-  integer, intent(in) :: indptr(m + 1), indices(nnz)
+  integer, intent(in) :: indptr(m + 1), indices(nnz), frozen(m)
   real(8), intent(in) :: values(nnz), gmat(3, 3, m), gvec(3, m)
   real(8), intent(in) :: x_shape_points(3, m), x_shape_nodes(3, n), x_nodes(3, n), f_old(3, 3, m)
   real(8), intent(inout) :: x_points(3, m), f_new(3, 3, m), volume(m), jac(m)
@@ -88,6 +90,11 @@ subroutine material_point_kinematics(n, m, nnz, indptr, indices, values, gmat, g
   real(8) :: xp(3), xs(3), w(3), d(3), sm(3, 3), df(3, 3), det, ft(3, 3), lam2(3), axes(3, 3)
   !$omp parallel do private(p, k, a, j, xp, xs, w, d, sm, df, det, ft, lam2, axes) schedule(static)
   do p = 1, m
+    if (frozen(p) /= 0) then
+      f_new(:, :, p) = f_old(:, :, p)
+      jac(p) = 1d0
+      cycle
+    end if
     xp = 0d0
     sm = 0d0
     xs = x_shape_points(:, p)

@@ -337,31 +337,40 @@ subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active
   real(8), intent(in) :: xt(3, n), xt0(3, n), x(3, m), x0(3, m), slack(ms), low(3), cell
   real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
   integer, intent(inout) :: exceeded(1)
-  integer :: t, p, nt, count
+  integer :: t, p, nt, count, c
   real(8) :: mean(3), ut(3), u(3), far2, g, b, s
 
   exceeded(1) = 0
+  !$omp parallel do schedule(static)
+  do c = 1, ncell
+    lo(:, c) = huge(1.0d0)
+    hi(:, c) = -huge(1.0d0)
+  end do
+  !$omp end parallel do
+  ! One serial pass over the targets: their displacements' sum (in target order) and the boxes
+  ! of their cells. The largest distance from the mean is a max, the same in any order: parallel.
   mean = 0.0d0
   nt = 0
   do t = 1, n
     if (tactive(t) == 0) cycle
-    mean = mean + (xt(:, t) - xt0(:, t))
+    ut = xt(:, t) - xt0(:, t)
+    mean = mean + ut
     nt = nt + 1
+    call box_add(ncell, dims, low, cell, xt(:, t), ut, lo, hi)
   end do
   if (nt == 0) return
   mean = mean / nt
-  lo = huge(1.0d0)
-  hi = -huge(1.0d0)
   far2 = 0.0d0
+  !$omp parallel do schedule(static) private(ut) reduction(max:far2)
   do t = 1, n
     if (tactive(t) == 0) cycle
     ut = xt(:, t) - xt0(:, t)
     far2 = max(far2, sum((ut - mean)**2))
-    call box_add(ncell, dims, low, cell, xt(:, t), ut, lo, hi)
   end do
+  !$omp end parallel do
   g = sqrt(far2)
   count = 0
-  !$omp parallel do schedule(static) private(u, b, s) reduction(+:count)
+  !$omp parallel do schedule(dynamic, 512) private(u, b, s) reduction(+:count)
   do p = 1, m
     if (active(p) == 0) cycle
     s = slack(min(p, ms))
@@ -396,24 +405,25 @@ subroutine box_bound(ncell, dims, low, cell, lo, hi, x, u, b)
   real(8), intent(in) :: low(3), cell, lo(3, ncell), hi(3, ncell), x(3), u(3)
   real(8), intent(out) :: b
   integer :: k(3), di, dj, dl, q
-  real(8) :: far(3)
-  logical :: any_target
+  real(8) :: far(3), w, filled
   k = floor(max(-1.0d0, min(dble(dims), (x - low) / cell))) + 1
   k = max(0, min(dims - 1, k))
   far = 0.0d0
-  any_target = .false.
+  filled = 0.0d0
   do dl = max(0, k(3) - 1), min(dims(3) - 1, k(3) + 1)
     do dj = max(0, k(2) - 1), min(dims(2) - 1, k(2) + 1)
       do di = max(0, k(1) - 1), min(dims(1) - 1, k(1) + 1)
         q = 1 + di + dims(1) * (dj + dims(2) * dl)
-        if (lo(1, q) > hi(1, q)) cycle  ! an empty cell
-        far = max(far, abs(u - lo(:, q)), abs(hi(:, q) - u))
-        any_target = .true.
+        ! an empty cell (lo = huge > hi = -huge) weighs 0, without a branch on whether the
+        ! cell is empty (as good as random along a shell): 0 * huge = 0, and far >= 0
+        w = merge(1.0d0, 0.0d0, lo(1, q) <= hi(1, q))
+        far = max(far, w * abs(u - lo(:, q)), w * abs(hi(:, q) - u))
+        filled = filled + w
       end do
     end do
   end do
   b = 0.0d0
-  if (any_target) b = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
+  if (filled > 0.0d0) b = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
 end subroutine box_bound
 
 ! low, high = the corners of the box of the points x(:, p) with active(p) /= 0 (huge and -huge

@@ -44,19 +44,23 @@ def nodal_mass_and_force(shape, mass_weight, force_weight, stress, nodal_mass, f
 
 
 def material_point_kinematics(shape, x_nodes, x_points, F_old, F_new, volume, jacobian,
-                              stretch_min, stretch_max):
+                              stretch_min, stretch_max, frozen=None):
     """Algorithm 1, lines 4-5: move the material points with the nodes and update ``F`` and ``V``.
 
     ``shape`` holds the functions at the points' and nodes' last positions (``shape.points``,
     ``shape.nodes``), ``x_nodes`` the nodes' new ones. ``x_points``, ``F_new``, ``volume``,
     ``jacobian = det(dF)`` and the smallest and largest principal stretches of ``F_new``
-    (``stretch_min``, ``stretch_max``) are written in place.
+    (``stretch_min``, ``stretch_max``) are written in place. ``frozen (M,)`` bool, optional:
+    points that keep their state (the discarded ones, whose rows are zeros): ``F_new = F_old``,
+    ``jacobian`` 1, their position, volume and stretches not written.
     """
+    m = len(volume)
+    frozen = np.zeros(m, dtype=np.intc) if frozen is None else frozen.astype(np.intc)
     _kernels.material_point_kinematics(shape.indptr, shape.indices, shape.values,
                                        shape.gradient_matrix.T, shape.gradient_offset.T,
-                                       shape.points.T, shape.nodes.T, x_nodes.T, x_points.T,
-                                       F_old.T, F_new.T, volume, jacobian, stretch_min,
-                                       stretch_max)
+                                       shape.points.T, shape.nodes.T, x_nodes.T, frozen,
+                                       x_points.T, F_old.T, F_new.T, volume, jacobian,
+                                       stretch_min, stretch_max)
 
 
 def interpolate_to_points(shape, u_nodes, out=None):

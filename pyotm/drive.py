@@ -16,7 +16,6 @@ from typing import Callable
 
 import numpy as np
 from scipy.optimize import brentq
-from scipy.sparse import csr_matrix
 
 #: Eqs. (6)-(9) as printed: P_max [Pa], f [-], T_max [s], T_p [s], c [-], R_l [m].
 PAPER_LITERAL = {"P_max": 33.3e9, "f": 1.745, "T_max": 10.4e-6, "T_p": 2500e-6, "c": 120.0,
@@ -145,11 +144,6 @@ class FacetPressure:
             raise ValueError(f"facets must be a (K, 3) array of non-negative node ids, got shape "
                              f"{facets.shape}")
         self.facets = np.ascontiguousarray(facets, dtype=np.intp)
-        # nodal share of each facet's force: (max id + 1, K) with 1/3 at (vertex, facet)
-        k = len(self.facets)
-        self._share = csr_matrix((np.full(3 * k, 1.0 / 3.0), (self.facets.ravel(),
-                                                             np.repeat(np.arange(k), 3))),
-                                 shape=(int(self.facets.max(initial=-1)) + 1, k))
         self.reference_radius = None if reference_x is None else self.radius(reference_x)
 
     def _check_x(self, x: np.ndarray, name: str = "x") -> None:
@@ -195,7 +189,17 @@ class FacetPressure:
         forces = self.facet_forces(t, x)
         if failed is not None and self.owners is not None:
             forces[failed[self.owners]] = 0.0
-        f[:self._share.shape[0]] += self._share @ forces
+        f += self.nodal_shares(forces, len(f))
+
+    def nodal_shares(self, forces: np.ndarray, n: int) -> np.ndarray:
+        """(n, 3) the facets' ``forces`` (K, 3) shared by their vertices, 1/3 each: at every
+        node, the sum of its facets' (1/3) f in the order of the facets."""
+        vertices = self.facets.ravel()
+        shares = np.empty((n, 3))
+        for k in range(3):
+            shares[:, k] = np.bincount(vertices, np.repeat(forces[:, k] * (1.0 / 3.0), 3),
+                                       minlength=n)
+        return shares
 
     def power(self, t: float, x: np.ndarray, v: np.ndarray) -> float:
         """Rate of work of the drive on nodal velocities ``v`` (N, 3) [W] (integrate it in time

@@ -23,8 +23,8 @@ import numpy as np
 
 from . import _kernels
 from ._threads import using_threads
-from .neighbours import (CELL_FRACTION, CellList, count_missing, displacement_exceeds,
-                         within_radius)
+from .neighbours import (CELL_FRACTION, BoxWork, CellList, count_missing,
+                         displacement_exceeds, within_radius)
 
 #: Normalising constant of eq. (3) in 3-D: the value for which the ball average of the LEFM
 #: mode-I crack-front field returns Griffith's G = K^2 (1 - nu^2) / E, 64 (1 - nu) / (3 (5 - 8 nu)),
@@ -134,11 +134,13 @@ class EpsilonNeighbours:
         self._rows = None  # the points whose rows it holds (None: every intact point)
         self.indptr = self.indices = None
         self.checked_list = None  # the indices array that Eigenerosion last validated
+        self._box_work = BoxWork()  # the bound's boxes, kept between steps
 
     def release(self) -> None:
         """Let the list go; the next :meth:`update` builds it again."""
         self.indptr = self.indices = self.checked_list = self._x_reference = None
         self._covered = 0.0
+        self._box_work = BoxWork()
 
     def update(self, x: np.ndarray, intact=None, needed=None, rows=None, collective=None
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -212,7 +214,7 @@ class EpsilonNeighbours:
         complete; no other row enters."""
         return displacement_exceeds(x, self._x_reference, x, self._x_reference, self.epsilon,
                                     self._covered - self.epsilon, targets=intact,
-                                    points=needed) == 0
+                                    points=needed, work=self._box_work) == 0
 
     def _complete(self, x: np.ndarray, intact: np.ndarray, radius: float) -> bool:
         """Whether the list holds every pair of intact points within ``radius`` of each other."""

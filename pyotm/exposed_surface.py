@@ -52,7 +52,7 @@ class ExposedSurfacePressure(FacetPressure):
         self.n_tets = len(tets)
         self.faces = np.ascontiguousarray(tets[:, LOCAL_FACES].reshape(-1, 3), dtype=np.intp)
         self.owner = np.arange(len(self.faces)) // 4  # the tetrahedron of each local face
-        self.neighbour = _face_neighbours(self.faces)
+        self.neighbour, self.opposite = _face_neighbours(self.faces)
         self.loaded_boundary = np.zeros(len(self.faces), dtype=bool)
         self.loaded_boundary[_local_face_ids(tets, facets, owners)] = True
         self._reference_x = None if reference_x is None else np.array(reference_x, np.float64)
@@ -106,10 +106,35 @@ class ExposedSurfacePressure(FacetPressure):
         return failed & (label[:m] == label[m])
 
     def loaded_faces(self, failed: np.ndarray) -> np.ndarray:
-        """Local face ids (into ``faces``) that carry the pressure for the erosion mask ``failed``."""
-        products = self.products_region(failed)
-        exposed = (self.neighbour >= 0) & products[np.maximum(self.neighbour, 0)]
-        return np.flatnonzero(~failed[self.owner] & (self.loaded_boundary | exposed))
+        """Local face ids (into ``faces``) that carry the pressure for the erosion mask ``failed``.
+
+        A face f is loaded when its tetrahedron is intact and it is on the loaded boundary or
+        its other side is in the products' region, so it can change only where ``failed`` or
+        the region changed at its own tetrahedron or at its neighbour. When ``failed`` grows
+        the mask of the last call, only those faces are evaluated again (the faces of the
+        tetrahedra that changed, and the faces opposite them); otherwise every face. Both give
+        the same faces."""
+        last = getattr(self, "_loaded_of", None)
+        region_before = getattr(self, "_region_of", None)
+        region = self.products_region(failed)
+        if (last is not None and region_before is not None and last[0] is region_before[0]
+                and not np.any(last[0] & ~failed)):
+            loaded = last[1]
+            changed = np.flatnonzero((failed & ~region_before[0]) | (region & ~region_before[1]))
+            own = (4 * changed[:, None] + np.arange(4)).ravel()
+            opposite = self.opposite[own]
+            faces = np.concatenate([own, opposite[opposite >= 0]])
+            loaded[faces] = self._is_loaded(faces, failed, region)
+        else:
+            loaded = self._is_loaded(slice(None), failed, region)
+        self._loaded_of = (self._region_of[0], loaded)
+        return np.flatnonzero(loaded)
+
+    def _is_loaded(self, faces, failed: np.ndarray, region: np.ndarray) -> np.ndarray:
+        """Whether each of the local ``faces`` carries the pressure (see :meth:`loaded_faces`)."""
+        neighbour = self.neighbour[faces]
+        exposed = (neighbour >= 0) & region[np.maximum(neighbour, 0)]
+        return ~failed[self.owner[faces]] & (self.loaded_boundary[faces] | exposed)
 
     def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, failed=None) -> None:
         """Add the nodal forces at time ``t`` [s], positions ``x`` (N, 3) [m] to ``f`` (N, 3) [N]
@@ -123,17 +148,19 @@ class ExposedSurfacePressure(FacetPressure):
         super().add_nodal_forces(t, x, f)
 
 
-def _face_neighbours(faces: np.ndarray) -> np.ndarray:
-    """(4M,) for every local face, the tetrahedron on its other side; -1 on the boundary."""
+def _face_neighbours(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(4M,) for every local face, the tetrahedron on its other side, and the local face there
+    (the same triangle); -1 on the boundary."""
     key = np.sort(faces, axis=1)
     order = np.lexsort(key.T[::-1])
     sorted_key = key[order]
     same = np.all(sorted_key[1:] == sorted_key[:-1], axis=1)
-    neighbour = np.full(len(faces), -1, dtype=np.intp)
+    opposite = np.full(len(faces), -1, dtype=np.intp)
     first = order[:-1][same]
     second = order[1:][same]
-    neighbour[first], neighbour[second] = second // 4, first // 4
-    return neighbour
+    opposite[first], opposite[second] = second, first
+    neighbour = np.where(opposite >= 0, opposite // 4, -1)
+    return neighbour, opposite
 
 
 def _local_face_ids(tets: np.ndarray, facets, owners) -> np.ndarray:

@@ -167,10 +167,11 @@ def local_displacement_bound(x_targets: np.ndarray, u_targets: np.ndarray, x: np
     return bound
 
 
-def _bound_grid(low, high, reach: float, n: int):
+def _bound_grid(low, high, reach: float, n: int, work: "BoxWork | None" = None):
     """The cells of :func:`local_displacement_bound` over the box [low, high] of n targets:
     ``low``, the side (``reach``, doubled while the grid would exceed ``max(2 n, 4096)``
-    cells), the dims (one empty cell of padding each side) and the boxes' work arrays."""
+    cells), the dims (one empty cell of padding each side) and the boxes' work arrays (from
+    ``work`` where given)."""
     extent = high - low
     cell = float(reach)
     limit = max(2 * n, 4096)
@@ -178,11 +179,28 @@ def _bound_grid(low, high, reach: float, n: int):
         cell *= 2.0
     dims = (np.floor(extent / cell) + 3).astype(np.intc)  # one empty cell of padding each side
     ncell = int(np.prod(dims.astype(np.int64)))
-    return low, cell, dims, np.empty((ncell, 3)), np.empty((ncell, 3))
+    lo, hi = (np.empty((ncell, 3)), np.empty((ncell, 3))) if work is None else work.boxes(ncell)
+    return low, cell, dims, lo, hi
+
+
+class BoxWork:
+    """The boxes of :func:`displacement_exceeds` kept between its calls (the largest grid so
+    far, up to 2 x 48 B a target): a fresh pair of arrays, tens of MB on the cap, has its pages
+    faulted in and zeroed by the system, on one core, at every call."""
+
+    def __init__(self):
+        self.lo = self.hi = np.empty((0, 3))
+
+    def boxes(self, ncell: int) -> tuple[np.ndarray, np.ndarray]:
+        """C-contiguous (ncell, 3) views of the two work arrays."""
+        if len(self.lo) < ncell:
+            self.lo = self.hi = None  # the old pair goes before the new one is made
+            self.lo, self.hi = np.empty((ncell, 3)), np.empty((ncell, 3))
+        return self.lo[:ncell], self.hi[:ncell]
 
 
 def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: float, slack,
-                         targets=None, points=None) -> int:
+                         targets=None, points=None, work: BoxWork | None = None) -> int:
     """How many ``points`` (M,) bool (default all) of ``x (M, 3)`` some target (``targets``
     (N,) bool of ``x_targets (N, 3)``, default all) now within ``reach`` [m] may have moved
     towards by more than ``slack`` (float, or (M,)) since the references (``x_reference``,
@@ -190,14 +208,15 @@ def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: 
     bound is the smaller of the global one (the targets' largest displacement from their mean,
     plus the point's) and :func:`local_displacement_bound`'s (``fortran/neighbours.f90``,
     displacement_exceeds: the same cells and boxes, nothing per point stored). 0 means that no
-    pair closer than ``reach`` now was farther than ``reach + slack`` at the references."""
+    pair closer than ``reach`` now was farther than ``reach + slack`` at the references.
+    ``work``: the boxes' arrays to reuse (:class:`BoxWork`; new ones where None)."""
     n, m = len(x_targets), len(x)
     targets = np.ones(n, dtype=np.intc) if targets is None else targets.astype(np.intc)
     points = np.ones(m, dtype=np.intc) if points is None else points.astype(np.intc)
     if not (m and targets.any() and points.any()):
         return 0
     low, high = _kernels.bounding_box(x_targets.T, targets)  # of the targets, in parallel
-    low, cell, dims, lo, hi = _bound_grid(low, high, reach, n)
+    low, cell, dims, lo, hi = _bound_grid(low, high, reach, n, work)
     slack = np.ascontiguousarray(np.atleast_1d(np.asarray(slack, dtype=np.float64)))
     exceeded = np.zeros(1, dtype=np.intc)
     _kernels.displacement_exceeds(x_targets.T, x_targets_reference.T, targets, x.T,
@@ -231,11 +250,13 @@ class NodalNeighbourhoods:
         self.builds = 0
         self.checks = 0
         self._x_nodes = self._x_points = self._radius = None
+        self._box_work = BoxWork()  # the bound's boxes, kept between checks
 
     def release(self) -> None:
         """Let the lists go; the next :meth:`update` builds them again."""
         self.indptr = self.indices = self._transposed = self._visit = None
         self._x_nodes = self._x_points = self._radius = self._unchecked = None
+        self._box_work = BoxWork()
 
     def _transposed_lists(self):
         if self._transposed is None:
@@ -283,7 +304,7 @@ class NodalNeighbourhoods:
         slack = self._radius - support_radius
         reach = float(support_radius.max(where=needed, initial=0.0))
         return displacement_exceeds(x_nodes, self._x_nodes, x_points, self._x_points, reach,
-                                    slack, points=needed) == 0
+                                    slack, points=needed, work=self._box_work) == 0
 
     def _complete(self, x_nodes, x_points, radius, skip) -> bool:
         """Whether every node within ``radius`` of each point not skipped is in its list."""

@@ -439,13 +439,10 @@ class Simulation:
         with self._timed("kinematics"):
             mp = self.material_points
             self._F_old[...] = mp.F
-            frozen = np.flatnonzero(self.discarded)  # rows of zeros: they keep their last state
-            kept = mp.x[frozen], mp.volume[frozen], mp.stretch_min[frozen], mp.stretch_max[frozen]
+            # the discarded points (rows of zeros) keep their last state
             assembly.material_point_kinematics(self.shape, self.nodes.x, mp.x, self._F_old, mp.F,
                                                mp.volume, self._jacobian, mp.stretch_min,
-                                               mp.stretch_max)
-            mp.x[frozen], mp.volume[frozen], mp.stretch_min[frozen], mp.stretch_max[frozen] = kept
-            mp.F[frozen] = self._F_old[frozen]
+                                               mp.stretch_max, frozen=self.discarded)
             bad = ~(self._jacobian > 0) & ~mp.failed
             if np.any(bad):
                 p = int(np.flatnonzero(bad)[0])
@@ -578,8 +575,7 @@ class Simulation:
         """
         with self._timed("neighbours"):
             mp = self.material_points
-            intact = ~mp.failed
-            mp.spacing[intact] = mp.spacing0[intact] * mp.stretch_max[intact]
+            np.multiply(mp.spacing0, mp.stretch_max, out=mp.spacing, where=~mp.failed)
             self._critical_length = mp.length0 * mp.stretch_min
             self._release_shape()
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius(),
@@ -775,8 +771,10 @@ class Simulation:
         mp = self.material_points
         c = np.broadcast_to(self.material.wave_speed(mp.internal), (len(mp),))
         intact = ~mp.failed
-        dt = (float(self.problem.cfl * np.min(self._critical_length[intact] / c[intact]))
-              if np.any(intact) else math.inf)
+        # the time of each point's wave across its length, and their least over the intact
+        time_across = np.divide(self._critical_length, c, where=intact,
+                                out=np.full(len(mp), math.inf))
+        dt = float(self.problem.cfl * np.min(time_across)) if np.any(intact) else math.inf
         dt = self.ranks.min(dt)  # over every rank's points
         if not math.isfinite(dt):
             raise SimulationError("every material point has failed", step=self.step_count,

@@ -104,6 +104,33 @@ def test_material_point_kinematics_match_numpy(random_problem, no_array_copies):
     np.testing.assert_allclose(high, singular[:, 0], rtol=1e-10)
 
 
+def test_frozen_points_keep_their_state_and_the_others_are_unchanged(random_problem,
+                                                                    no_array_copies):
+    """Frozen (discarded) points keep x, V and the stretches, get F_new = F_old and J = 1; the
+    other points get bitwise what a call without frozen points gives them."""
+    p = random_problem
+    m = p["m"]
+    frozen = np.random.default_rng(5).random(m) < 0.3
+
+    def kinematics(frozen_points):
+        x, volume = np.full((m, 3), 7.0), p["volume"].copy()
+        F_new, J = np.full_like(p["F"], 9.0), np.empty(m)
+        low, high = np.full(m, 2.0), np.full(m, 3.0)
+        with no_array_copies():
+            assembly.material_point_kinematics(p["shape"], p["x_nodes"], x, p["F"], F_new,
+                                               volume, J, low, high, frozen=frozen_points)
+        return x, F_new, volume, J, low, high
+
+    free = kinematics(None)
+    x, F_new, volume, J, low, high = kinematics(frozen)
+    for got, whole in zip((x, F_new, volume, J, low, high), free):
+        np.testing.assert_array_equal(got[~frozen], whole[~frozen])
+    assert np.all(x[frozen] == 7.0) and np.all(low[frozen] == 2.0) and np.all(high[frozen] == 3.0)
+    np.testing.assert_array_equal(F_new[frozen], p["F"][frozen])
+    np.testing.assert_array_equal(volume[frozen], p["volume"][frozen])
+    assert np.all(J[frozen] == 1.0) and 0 < frozen.sum() < m
+
+
 def test_interpolation_matches_numpy(random_problem, no_array_copies):
     p = random_problem
     u = np.random.default_rng(3).normal(size=(p["n"], 3))

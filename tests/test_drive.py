@@ -268,3 +268,22 @@ def test_facets_of_failed_points_carry_no_load():
     lost = area[failed[d.facet_owner[bottom]]].sum()
     assert lost > 0
     np.testing.assert_allclose(g.sum(axis=0), [0.0, 0.0, 5.0 * (1.0 - lost)], rtol=1e-14, atol=1e-14)
+
+
+def test_nodal_shares_are_the_sparse_share_matrix_product_to_the_bit():
+    """Each vertex takes 1/3 of its facets' forces, summed in facet order: bitwise the product
+    of the (node, facet) matrix of 1/3 entries that scipy's CSR makes (the sum of the same
+    terms in the same order), also for facets that share nodes and for nodes of no facet."""
+    from scipy.sparse import csr_matrix
+
+    rng = np.random.default_rng(4)
+    n, k = 50, 400
+    facets = np.array([rng.choice(n - 5, 3, replace=False) for _ in range(k)])
+    law, _ = uniform(t=0.0)
+    pressure = D.FacetPressure(facets, law)
+    forces = rng.normal(size=(k, 3)) * 10.0 ** rng.integers(-8, 8, size=(k, 1))
+    share = csr_matrix((np.full(3 * k, 1.0 / 3.0), (facets.ravel(), np.repeat(np.arange(k), 3))),
+                       shape=(n, k))
+    expected = share @ forces
+    got = pressure.nodal_shares(forces, n)
+    assert np.array_equal(got, expected) and np.all(got[n - 5:] == 0.0)

@@ -129,3 +129,35 @@ def test_grown_region_is_the_whole_region_of_every_growing_mask(seed):
     assert 0 < grew and region.sum() < failed.sum() <= m  # some failures the products reach, not all
     fewer = failed & (rng.random(m) < 0.5)
     np.testing.assert_array_equal(drive.products_region(fewer), drive._whole_region(fewer))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_faces_updated_where_the_mask_changed_are_those_of_the_whole_mask(seed):
+    """The loaded faces that a growing mask updates at the tetrahedra that changed (and the
+    faces opposite them) are, at every step, those of the whole evaluation of the mask: the
+    same ids in the same order, so the same nodal forces to the bit; after a mask that shrinks
+    (a restart from another state) the faces are found whole again."""
+    d = from_tetrahedra(*box_mesh((1.0, 1.0, 0.5), (6, 6, 3)), density=1.0)
+    bottom = np.all(np.isclose(d.nodes.x[d.facets][:, :, 2], 0.0), axis=1)
+    args = (d.tets, d.facets[bottom], d.facet_owner[bottom], Uniform())
+    drive = ExposedSurfacePressure(*args)
+    rng = np.random.default_rng(seed)
+    m = len(d.material_points)
+    failed = np.zeros(m, bool)
+    changed = 0
+    for step in range(25):
+        if step != 7:  # one step without new failures
+            failed = failed | (rng.random(m) < 0.03)
+        whole = ExposedSurfacePressure(*args).loaded_faces(failed)
+        faces = drive.loaded_faces(failed)
+        np.testing.assert_array_equal(faces, whole)
+        f, f_whole = np.zeros_like(d.nodes.x), np.zeros_like(d.nodes.x)
+        drive.add_nodal_forces(0.0, d.nodes.x, f, failed)
+        ExposedSurfacePressure(*args).add_nodal_forces(0.0, d.nodes.x, f_whole, failed)
+        np.testing.assert_array_equal(f, f_whole)
+        changed += int(not np.array_equal(faces, ExposedSurfacePressure(*args).loaded_faces(
+            np.zeros(m, bool))))
+    assert changed > 0 and drive._loaded_of is not None
+    fewer = failed & (rng.random(m) < 0.5)
+    np.testing.assert_array_equal(drive.loaded_faces(fewer),
+                                  ExposedSurfacePressure(*args).loaded_faces(fewer))

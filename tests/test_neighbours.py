@@ -6,7 +6,7 @@ from scipy.spatial.distance import cdist
 
 from pyotm import _kernels
 from pyotm._threads import using_threads
-from pyotm.neighbours import (CellList, NodalNeighbourhoods, displacement_exceeds,
+from pyotm.neighbours import (BoxWork, CellList, NodalNeighbourhoods, displacement_exceeds,
                               local_displacement_bound)
 
 
@@ -168,6 +168,14 @@ def test_displacement_exceeds_counts_the_points_past_their_slack(seed, no_array_
     # (the displacements, taken from positions, equal the shift to round-off)
     assert displacement_exceeds(x_targets, x_targets - shift, x, x - shift, reach, 1e-12) == 0
     assert displacement_exceeds(x_targets, xt0, x, x0, reach, slack, np.zeros(n, bool)) == 0
+    # boxes kept between calls (BoxWork): a large grid, then a smaller one in the same arrays
+    work = BoxWork()
+    for r in (0.5 * reach, 2.0 * reach, reach):
+        fresh = displacement_exceeds(x_targets, xt0, x, x0, r, slack, targets, points)
+        with no_array_copies():
+            assert displacement_exceeds(x_targets, xt0, x, x0, r, slack, targets, points,
+                                        work=work) == fresh
+    assert len(work.lo) > 0
 
 
 def test_a_node_entering_a_support_forces_a_rebuild():
