@@ -405,25 +405,26 @@ subroutine box_bound(ncell, dims, low, cell, lo, hi, x, u, b)
   real(8), intent(in) :: low(3), cell, lo(3, ncell), hi(3, ncell), x(3), u(3)
   real(8), intent(out) :: b
   integer :: k(3), di, dj, dl, q
-  real(8) :: far(3), w, filled
+  real(8) :: far(3)
+  logical :: any_target
   k = floor(max(-1.0d0, min(dble(dims), (x - low) / cell))) + 1
   k = max(0, min(dims - 1, k))
   far = 0.0d0
-  filled = 0.0d0
+  any_target = .false.
   do dl = max(0, k(3) - 1), min(dims(3) - 1, k(3) + 1)
     do dj = max(0, k(2) - 1), min(dims(2) - 1, k(2) + 1)
       do di = max(0, k(1) - 1), min(dims(1) - 1, k(1) + 1)
         q = 1 + di + dims(1) * (dj + dims(2) * dl)
-        ! an empty cell (lo = huge > hi = -huge) weighs 0, without a branch on whether the
-        ! cell is empty (as good as random along a shell): 0 * huge = 0, and far >= 0
-        w = merge(1.0d0, 0.0d0, lo(1, q) <= hi(1, q))
-        far = max(far, w * abs(u - lo(:, q)), w * abs(hi(:, q) - u))
-        filled = filled + w
+        ! an empty cell, skipped: measured cheaper at `paper` than weighing every cell by
+        ! whether it is empty, without a branch
+        if (lo(1, q) > hi(1, q)) cycle
+        far = max(far, abs(u - lo(:, q)), abs(hi(:, q) - u))
+        any_target = .true.
       end do
     end do
   end do
   b = 0.0d0
-  if (filled > 0.0d0) b = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
+  if (any_target) b = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
 end subroutine box_bound
 
 ! low, high = the corners of the box of the points x(:, p) with active(p) /= 0 (huge and -huge
