@@ -57,6 +57,8 @@ class ExposedSurfacePressure(FacetPressure):
         self.loaded_boundary[_local_face_ids(tets, facets, owners)] = True
         self._reference_x = None if reference_x is None else np.array(reference_x, np.float64)
         self._failed = np.zeros(self.n_tets, dtype=bool)
+        self._region_of = None  # (mask, region) of the last products_region call
+        self._loaded_of = None  # (that mask, loaded) of the last loaded_faces call
         super().__init__(self.faces[self.loaded_faces(self._failed)], law, axis_origin,
                          axis_direction, self._reference_x)
 
@@ -66,7 +68,7 @@ class ExposedSurfacePressure(FacetPressure):
         holds the mask of the last call, the region is grown from it by a breadth-first search
         from the new failures that touch it or the loaded boundary (:meth:`_grown_region`);
         otherwise it is found whole (:meth:`_whole_region`). Both give the same set."""
-        last = getattr(self, "_region_of", None)
+        last = self._region_of
         if last is not None and not np.any(last[0] & ~failed):
             region = self._grown_region(last[0], last[1], failed)
         else:
@@ -114,8 +116,7 @@ class ExposedSurfacePressure(FacetPressure):
         the mask of the last call, only those faces are evaluated again (the faces of the
         tetrahedra that changed, and the faces opposite them); otherwise every face. Both give
         the same faces."""
-        last = getattr(self, "_loaded_of", None)
-        region_before = getattr(self, "_region_of", None)
+        last, region_before = self._loaded_of, self._region_of
         region = self.products_region(failed)
         if (last is not None and region_before is not None and last[0] is region_before[0]
                 and not np.any(last[0] & ~failed)):
