@@ -130,6 +130,10 @@ class Ranks:
         """Every rank's ``value`` in a list on rank 0 (None on the others)."""
         return [value] if self.comm is None else self.comm.gather(value, root=0)
 
+    def allgather(self, value) -> list:
+        """Every rank's ``value`` (a picklable object) in a list, in rank order, on every rank."""
+        return [value] if self.comm is None else self.comm.allgather(value)
+
     def bcast(self, value):
         return value if self.comm is None else self.comm.bcast(value, root=0)
 

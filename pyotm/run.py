@@ -39,6 +39,7 @@ from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
 from ._threads import using_threads
 from .binding import proc_bind
+from .accounting import RunAccounting
 from .distributed import Ranks, check_ranks
 from .solver import Simulation
 
@@ -421,7 +422,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
                           else start_time), ranks=ranks)
     next_frame = (int(np.count_nonzero(frame_times * (1 - _TIME_TOL) <= sim.time))
                   if resumed else 0)
-    accounting = _Accounting(sim, record)
+    accounting = RunAccounting(sim, record)
     last_checkpoint = wall_clock.perf_counter()
     bar = _progress_bar(progress and ranks.is_root, t_end, sim.time)
     status, error = "finished", None
@@ -470,7 +471,8 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         if ranks.size > 1:  # the other ranks wait in a collective of the step: end them all
             print(f"pyotm: the simulation stopped on MPI rank {ranks.rank}: {exc}; the last good "
                   f"checkpoint and frames are kept", file=sys.stderr, flush=True)
-            _summarise_failed_rank(sim, case, config, run_dir, error, accounting.totals())
+            _summarise_failed_rank(sim, case, config, run_dir, error,
+                                   accounting.totals(collective=False))
             ranks.abort(3)
     except Interrupted as stop:
         stop.run_dir = out
@@ -489,6 +491,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     if status == "finished":
         velocity = sim.gathered(velocity)
     totals["peak_rss_mb_per_rank"] = ranks.gather(_peak_rss_mb())
+    totals["mpi_payload_bytes_per_rank"] = ranks.gather(ranks.payload_bytes)
     if not ranks.is_root:  # rank 0 analyses and writes the end of the run
         return {"status": status, "rank": ranks.rank}
     end = RunEnd(status=status, material_points=mp, out=out)
@@ -502,39 +505,6 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     if status == "failed":
         raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
     return summary
-
-
-class _Accounting:
-    """Wall time, phase times and neighbour-list counters of a run over all its parts: what the
-    checkpoint it was resumed from recorded, plus this process's share since."""
-
-    def __init__(self, sim: Simulation, record: dict | None):
-        self.sim = sim
-        self.base = self.from_record(record)
-        self.started = wall_clock.perf_counter()
-
-    @staticmethod
-    def from_record(record: dict | None) -> dict:
-        record = record or {}
-        return {"wall_time_s": float(record.get("wall_time_s", 0.0)),
-                "phase_seconds": dict(record.get("phase_seconds", {})),
-                "neighbour_list_builds": int(record.get("neighbour_list_builds", 0)),
-                "neighbour_list_checks": int(record.get("neighbour_list_checks", 0)),
-                "epsilon_list_builds": record.get("epsilon_list_builds", 0)}
-
-    def totals(self) -> dict:
-        sim = self.sim
-        phases = dict(self.base["phase_seconds"])
-        for phase, seconds in sim.timings.items():
-            phases[phase] = phases.get(phase, 0.0) + seconds
-        erosion = sim.problem.erosion
-        return {"wall_time_s": self.base["wall_time_s"] + wall_clock.perf_counter() - self.started,
-                "phase_seconds": phases,
-                "neighbour_list_builds": self.base["neighbour_list_builds"] + sim.neighbourhoods.builds,
-                "neighbour_list_checks": self.base["neighbour_list_checks"] + sim.neighbourhoods.checks,
-                "epsilon_list_builds": (None if erosion is None else
-                                        (self.base["epsilon_list_builds"] or 0)
-                                        + erosion.neighbours.builds)}
 
 
 def _peak_rss_mb() -> float | None:
@@ -581,7 +551,7 @@ def _write_frame(sim: Simulation, case, frames: FrameWriter, velocity=None,
                           node_fields(sim.nodes))
 
 
-def _checkpoint(sim: Simulation, run_dir: Path, accounting: _Accounting, config: dict) -> None:
+def _checkpoint(sim: Simulation, run_dir: Path, accounting: RunAccounting, config: dict) -> None:
     """The state after the last step, with the run record: the configuration it was computed
     with and the run's accounting up to now. Every rank calls it: a distributed run's ranks
     save their own points (with their ids in the body, from which any number of ranks resumes
@@ -616,8 +586,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
         "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": wall,
         "mp_steps_per_s": n_points * sim.step_count / wall if wall > 0 else None,
         "threads": sim.threads, "omp_proc_bind": proc_bind(), "mpi_ranks": sim.ranks.size,
-        "mpi_payload_bytes_per_step": (sim.ranks.payload_bytes / sim.steps_here
-                                       if sim.ranks.size > 1 and sim.steps_here else None),
+        "mpi_payload_bytes_per_step": _payload_per_step(sim, totals),
         "mpi_rebalances": sim.rebalances,
         "peak_rss_mb_per_rank": totals.get("peak_rss_mb_per_rank"),
         "pyotm_version": __version__,
@@ -625,6 +594,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
         "neighbour_list_builds": totals["neighbour_list_builds"],
         "neighbour_list_checks": totals["neighbour_list_checks"],
         "epsilon_list_builds": totals["epsilon_list_builds"],
+        "per_mpi_rank": _per_rank_entries(sim, totals),
         "reference": case.reference, "parameters": {"config": config, **case.parameters},
     }
     with atomic_write(out / SUMMARY, "w") as handle:
@@ -633,6 +603,27 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
     report.make_report(out)
     log.info("run %s: %s", status, get_case(config["case"]["name"]).headline_text(summary))
     return summary
+
+
+def _payload_per_step(sim, totals) -> float | None:
+    """The bytes of the steps' collectives per step of the rank that moved most (None on one
+    rank or before a step); the run's part since its start or resume."""
+    payload = totals.get("mpi_payload_bytes_per_rank")
+    if sim.ranks.size == 1 or not sim.steps_here or not payload:
+        return None
+    return max(payload) / sim.steps_here
+
+
+def _per_rank_entries(sim, totals) -> dict | None:
+    """``per_mpi_rank`` of summary.json: every rank's wall and phase times, list counters and
+    payload per step, in rank order (pyotm/accounting.py; the peak memory of each rank is
+    ``peak_rss_mb_per_rank``); None on one rank."""
+    own = totals.get("per_mpi_rank")
+    if own is None:
+        return None
+    payload = totals.get("mpi_payload_bytes_per_rank")
+    per_step = None if not payload or not sim.steps_here else [b / sim.steps_here for b in payload]
+    return {**own, "mpi_payload_bytes_per_step": per_step}
 
 
 def _summarise_failed_rank(sim, case, config, run_dir: Path, error: str, totals: dict) -> None:

@@ -110,6 +110,20 @@ def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
     assert summary["mpi_ranks"] == ranks and reference["mpi_ranks"] == 1
     for key in ("n_steps", "n_fragments", "n_material_points", "n_nodes"):
         assert summary[key] == reference[key], key
+    # every rank's own phase times and counters; the run's are the largest of them
+    own = summary["per_mpi_rank"]
+    assert reference["per_mpi_rank"] is None and own["since_s"] == 0.0
+    for key in ("wall_time_s", "neighbour_list_builds", "neighbour_list_checks",
+                "epsilon_list_builds", "mpi_payload_bytes_per_step"):
+        assert len(own[key]) == ranks, key
+    assert len(summary["peak_rss_mb_per_rank"]) == ranks
+    for key in ("wall_time_s", "neighbour_list_builds", "neighbour_list_checks",
+                "epsilon_list_builds", "mpi_payload_bytes_per_step"):
+        assert summary[key] == max(own[key]), key
+    assert min(own["neighbour_list_builds"]) >= 1 and min(own["mpi_payload_bytes_per_step"]) > 0
+    assert summary["phase_seconds"].keys() == own["phase_seconds"].keys()
+    for phase, seconds in summary["phase_seconds"].items():
+        assert seconds == max(own["phase_seconds"][phase]) > 0, phase
     import re
     pieces = [re.sub(r"_mp_(\d+)\.vtu$", rf"_mp_\1{suffix}", p.name)
               for p in (one_rank / "frames").iterdir() for suffix in

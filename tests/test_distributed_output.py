@@ -152,10 +152,16 @@ def test_a_checkpoint_of_two_ranks_is_pieces_and_resumes_on_two(one_rank_run, tm
     _, _, t, step, _ = load_checkpoint(out)
     assert (t, step) == (manifest["time"], manifest["step"])
     assert t >= RESUME_AT_US * 1e-6 * (1 - 1e-12)
+    before = json.loads((out / "summary.json").read_text())["per_mpi_rank"]
     done = _run(2, "run", "--resume", str(out), "--t-end", str(T_END_US), "--quiet")
     assert done.returncode == 0, done.stderr
     _assert_same_run(one_rank_run, out)
     assert json.loads((out / MANIFEST).read_text())["step"] > step
+    # each rank's own figures go on from the checkpoint's (the same two ranks)
+    after = json.loads((out / "summary.json").read_text())["per_mpi_rank"]
+    assert after["since_s"] == before["since_s"] == 0.0
+    for key in ("wall_time_s", "neighbour_list_checks"):
+        assert all(b > a for a, b in zip(before[key], after[key])), key
 
 
 @needs_mpi
@@ -220,10 +226,14 @@ def test_a_rank_killed_between_its_piece_and_the_manifest_leaves_the_previous_ch
 @needs_mpi
 def test_a_checkpoint_of_two_ranks_resumes_on_four(one_rank_run, tmp_path):
     out = _tiny(2, tmp_path / "run", RESUME_AT_US)
+    resumed_at = json.loads((out / MANIFEST).read_text())["time"]
     done = _run(4, "run", "--resume", str(out), "--t-end", str(T_END_US), "--quiet")
     assert done.returncode == 0, done.stderr
     _assert_same_run(one_rank_run, out)
     assert json.loads((out / MANIFEST).read_text())["ranks"] == 4
+    # the four ranks' own figures count from the resume
+    own = json.loads((out / "summary.json").read_text())["per_mpi_rank"]
+    assert own["since_s"] == resumed_at and len(own["neighbour_list_builds"]) == 4
 
 
 # ------------------------------------------------------------------ the writers, on threads
