@@ -134,6 +134,11 @@ class Ranks:
         """Every rank's ``value`` (a picklable object) in a list, in rank order, on every rank."""
         return [value] if self.comm is None else self.comm.allgather(value)
 
+    def alltoall(self, values: list) -> list:
+        """``values[q]`` (picklable objects, one for each rank q) sent to rank q: the list of
+        what every rank sent this one, in rank order."""
+        return list(values) if self.comm is None else self.comm.alltoall(values)
+
     def bcast(self, value):
         return value if self.comm is None else self.comm.bcast(value, root=0)
 

@@ -31,7 +31,7 @@ MIN_POINTS_CURVED = 10
 REPORTED_MIN_POINTS = (2, 10, 100)
 
 
-#: candidate pairs tested at once by ``_components`` (their temporaries: ~100 B a pair)
+#: candidate pairs tested at once by ``overlap_components`` (their temporaries: ~100 B a pair)
 PAIR_CHUNK = 2**20
 
 
@@ -102,11 +102,14 @@ class Fragments:
         return text
 
 
-def find_fragments(positions, volumes, failed) -> Fragments:
+def find_fragments(positions, volumes, failed, components=None) -> Fragments:
     """Fragments of the intact material points (paper §4).
 
     positions (M, 3) current positions [m]; volumes (M,) current volumes [m^3], > 0 for intact
     points; failed (M,) bool, eroded points (they belong to no fragment and connect nothing).
+    components: optional (M,) integers, equal for the intact points of one fragment (the labels
+    that :func:`pyotm.distributed_fragments.fragment_components` finds across ranks); without
+    it the connected components of the overlap graph (:func:`overlap_components`).
     """
     x_all = np.asarray(positions, dtype=np.float64)
     m = len(x_all)
@@ -122,7 +125,14 @@ def find_fragments(positions, volumes, failed) -> Fragments:
     if not np.all(np.isfinite(x)) or not np.all(vol > 0.0):
         raise ValueError("intact points need finite positions and volumes > 0")
     labels = np.full(m, -1, dtype=np.intp)
-    n_frag, comp = _components(x, vol)
+    if components is None:
+        n_frag, comp = overlap_components(x, vol)
+    else:
+        components = np.asarray(components)
+        if components.shape != (m,):
+            raise ValueError(f"components must have shape ({m},), got {components.shape}")
+        kinds, comp = np.unique(components[intact], return_inverse=True)
+        n_frag, comp = len(kinds), comp.reshape(-1).astype(np.intp)
     n_points = np.bincount(comp, minlength=n_frag)
     volume = np.bincount(comp, weights=vol, minlength=n_frag)
     centroid, normal, thickness = _thickness(x, vol, comp, n_points, volume)
@@ -136,8 +146,9 @@ def find_fragments(positions, volumes, failed) -> Fragments:
                      centroid=centroid[order], normal=normal[order])
 
 
-def _components(x: np.ndarray, vol: np.ndarray) -> tuple[int, np.ndarray]:
-    """Connected components of the overlap graph of the spheres of volume ``vol``."""
+def overlap_components(x: np.ndarray, vol: np.ndarray) -> tuple[int, np.ndarray]:
+    """Connected components of the overlap graph of the spheres of volume ``vol`` at ``x``
+    (N, 3): their number and the component of each sphere (scipy's numbering)."""
     n = len(x)
     if n == 0:
         return 0, np.zeros(0, dtype=np.intp)

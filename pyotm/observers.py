@@ -15,7 +15,10 @@ In a distributed run (:mod:`pyotm.distributed`) every rank calls ``start``, ``af
 ``close`` with its own points (a sum over them goes through ``sim.ranks.sums``), rank 0 alone
 ``finish``, with the whole body in ``end.material_points``.
 Optional: ``final_frame_fields`` (a dict of material-point fields, set by ``finish``, added to
-the last VTK frame) and ``progress() -> str`` (shown after the progress bar).
+the last VTK frame), ``progress() -> str`` (shown after the progress bar) and
+``on_every_rank_at_end(sim)``: called on every rank, with its own points, after the last step of
+a run that finished and before rank 0's ``finish`` (the place for a collective over the ranks'
+points, such as the fragments' labels across ranks).
 This module holds the observers every case may use: the energy balance (``energies.csv``,
 always recorded) and the eroded and discarded mass fractions (``erosion.csv``).
 """

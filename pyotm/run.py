@@ -482,6 +482,10 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         for observer in started:
             observer.close()
     totals = accounting.totals()
+    if status == "finished":
+        for observer in observers:
+            if hasattr(observer, "on_every_rank_at_end"):
+                observer.on_every_rank_at_end(sim)
     velocity = _point_velocity(sim) if status == "finished" else None  # the last frame's
     sim.release_work_arrays()  # the analysis below does not need them beside its temporaries
     if status == "failed":  # the state in memory is the broken one: use the last good one

@@ -16,7 +16,6 @@ import contextlib
 import json
 import re
 import shutil
-import threading
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -27,6 +26,7 @@ from vtkmodules.vtkIOXML import (vtkXMLGenericDataObjectReader, vtkXMLPUnstructu
                                  vtkXMLUnstructuredGridReader)
 
 from test_distributed import RTOL, _assert_same_run, _run, _run_script, needs_mpi
+from thread_ranks import on_threads
 
 from pyotm.errors import UserError
 from pyotm.output import checkpoint, rundir
@@ -237,53 +237,6 @@ def test_a_checkpoint_of_two_ranks_resumes_on_four(one_rank_run, tmp_path):
 
 
 # ------------------------------------------------------------------ the writers, on threads
-class _ThreadRanks:
-    """Rank ``rank`` of ``size`` ranks that are threads of this process: the collectives the
-    writers use (bcast and gather to rank 0), exchanged through a shared board."""
-
-    def __init__(self, board: dict, barrier: threading.Barrier, size: int, rank: int):
-        self.board, self.barrier, self.size, self.rank = board, barrier, size, rank
-
-    @property
-    def is_root(self) -> bool:
-        return self.rank == 0
-
-    def bcast(self, value):
-        if self.is_root:
-            self.board["bcast"] = value
-        self.barrier.wait()
-        value = self.board["bcast"]
-        self.barrier.wait()
-        return value
-
-    def gather(self, value):
-        self.board[self.rank] = value
-        self.barrier.wait()
-        values = [self.board[r] for r in range(self.size)] if self.is_root else None
-        self.barrier.wait()
-        return values
-
-
-def _on_threads(size: int, action) -> list:
-    """``action(ranks)`` on ``size`` thread ranks: each rank's result, or what it raised."""
-    board, barrier = {}, threading.Barrier(size, timeout=60)
-    results = [None] * size
-
-    def run(rank):
-        try:
-            results[rank] = action(_ThreadRanks(board, barrier, size, rank))
-        except BaseException as exc:  # noqa: BLE001 (returned to the test)
-            results[rank] = exc
-
-    threads = [threading.Thread(target=run, args=(r,)) for r in range(size)]
-    for thread in threads:
-        thread.start()
-    for thread in threads:
-        thread.join(120)
-    assert not any(thread.is_alive() for thread in threads), "a rank hangs"
-    return results
-
-
 def _body(m: int = 40, seed: int = 0) -> tuple[Nodes, MaterialPoints]:
     rng = np.random.default_rng(seed)
     nodes = Nodes.at_rest(rng.random((12, 3)))
@@ -313,7 +266,7 @@ def _checkpoint_on_two(run_dir: Path, nodes, mp, time, step):
                                                material_points=_own(mp, ids), global_ids=ids,
                                                time=time, step=step,
                                                extra={"dt": 1e-9, "h": np.ones(3)})
-    return _on_threads(2, save)
+    return on_threads(2, save)
 
 
 def _assert_same_state(loaded, nodes, mp, time, step):
@@ -451,7 +404,7 @@ def test_frames_of_two_thread_ranks_read_back_as_the_whole_body(tmp_path):
                 frames.write_gathered(2e-6, mp, fields, _OWNED, nodes)
             return frames.frame
 
-    assert _on_threads(2, write) == [2, 1]
+    assert on_threads(2, write) == [2, 1]
     entries = read_pvd(tmp_path / "cap.pvd")
     assert [(t, name, f) for t, name, f in entries] == [
         (1e-6, "material_points", "frames/cap_mp_000000.pvtu"),
@@ -499,7 +452,7 @@ def test_a_piece_of_a_frame_that_cannot_be_written_stops_every_rank(tmp_path, mo
             FrameWriter(tmp_path, "cap", ranks=ranks).write(
                 1e-6, _own(mp, ids), {"mass": mp.mass[ids]}, nodes, global_ids=ids)
 
-    results = _on_threads(2, write)
+    results = on_threads(2, write)
     assert all(isinstance(r, UserError) for r in results), results
     assert str(results[0]) == str(results[1]) and "_rank0001.vtu" in str(results[0])
     assert "No space left on device" in str(results[0])
@@ -514,7 +467,7 @@ def test_read_frame_names_a_missing_piece(tmp_path):
         FrameWriter(tmp_path, "cap", ranks=ranks).write(1e-6, _own(mp, ids), {"mass": mp.mass[ids]},
                                                         global_ids=ids)
 
-    _on_threads(2, write)
+    on_threads(2, write)
     (tmp_path / "frames" / "cap_mp_000000_rank0001.vtu").unlink()
     with pytest.raises(UserError, match="cap_mp_000000_rank0001.vtu' does not exist"):
         read_frame(tmp_path / "frames" / "cap_mp_000000.pvtu")

@@ -190,8 +190,8 @@ def test_all_failed_and_bad_input():
 
 
 def test_pairs_tested_in_chunks_give_the_same_fragments(monkeypatch):
-    """``_components`` tests the candidate pairs PAIR_CHUNK at a time (bounded memory): chunks
-    of 7 pairs give the labels of one chunk."""
+    """``overlap_components`` tests the candidate pairs PAIR_CHUNK at a time (bounded memory):
+    chunks of 7 pairs give the labels of one chunk."""
     pts = mixed_cloud()
     failed = np.zeros(len(pts), bool)
     whole = analyse(pts, failed)

@@ -7,6 +7,7 @@ import logging
 
 import numpy as np
 
+from ...distributed_fragments import fragment_components
 from ...fragments import REPORTED_MIN_POINTS, find_fragments
 from ...output.rundir import atomic_write
 from ...output.series import CsvSeries, read_csv_series
@@ -60,12 +61,14 @@ class WitnessVelocity:
 class Fragments:
     """``fragments.csv`` at the end of the run (paper §4, :mod:`pyotm.fragments`) from the last
     good state, the fragment of each point in the last frame (``fragment_id``); summary: the
-    count and disk-radius statistics [mm], overall and by fragment size."""
+    count and disk-radius statistics [mm], overall and by fragment size. A distributed run
+    labels the fragments across its ranks; rank 0 makes the table from those labels."""
 
     outputs = ("fragments.csv",)
 
     def start(self, sim, out, resume_from):
         self.final_frame_fields = {}
+        self.components = None
 
     def after_step(self, sim, t_before):
         pass
@@ -73,9 +76,20 @@ class Fragments:
     def close(self):
         pass
 
+    def on_every_rank_at_end(self, sim):
+        """In a distributed run, the fragments of the ranks' points labelled across the ranks
+        (:func:`pyotm.distributed_fragments.fragment_components`), gathered on rank 0."""
+        if not sim.distributed:
+            return
+        mp = sim.material_points
+        own = fragment_components(sim.ranks, mp.x, mp.volume, mp.failed,
+                                  sim.global_ids(np.arange(len(mp))))
+        self.components = sim.gathered(own)
+
     def finish(self, sim, end):
         mp = end.material_points
-        fragments = find_fragments(mp.x, mp.volume, mp.failed)
+        components = self.components if end.status == "finished" else None
+        fragments = find_fragments(mp.x, mp.volume, mp.failed, components=components)
         self.final_frame_fields = {"fragment_id": fragments.labels}
         with atomic_write(end.out / "fragments.csv", "w", encoding="utf-8") as handle:
             handle.write(fragments.table())
