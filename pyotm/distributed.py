@@ -223,6 +223,42 @@ def owned_points(mp: MaterialPoints, ids: np.ndarray) -> MaterialPoints:
     return MaterialPoints(internal={k: v[ids].copy() for k, v in mp.internal.items()}, **fields)
 
 
+def moved_points(mp: MaterialPoints, old: Partition, new: Partition) -> tuple[MaterialPoints, int]:
+    """This rank's material points under the partition ``new``, from its points ``mp`` under
+    ``old``: the points that change rank go to their new owners (every per-point array, the
+    internal state included, ``MPI_Alltoall``), the others stay; in global order, bitwise
+    ``owned_points(body, new.owned)`` of the whole body. Also the number of points this rank
+    sent away. Every rank calls it."""
+    ranks = old.ranks
+    owner = np.empty(old.n_points, dtype=np.intp)
+    for rank in range(ranks.size):
+        owner[new.owned_by(rank)] = rank
+    going_to = owner[old.owned]  # the new owner of each of this rank's points
+
+    def rows_of(rows):
+        return ({name: getattr(mp, name)[rows] for name in _per_point_fields()},
+                {name: values[rows] for name, values in mp.internal.items()})
+
+    outgoing = [None if rank == ranks.rank else
+                (old.owned[rows], *rows_of(rows))
+                for rank, rows in ((r, np.flatnonzero(going_to == r)) for r in range(ranks.size))]
+    kept = np.flatnonzero(going_to == ranks.rank)
+    parts = [(old.owned[kept], *rows_of(kept)),
+             *(part for part in ranks.alltoall(outgoing) if part is not None)]
+    ids = np.concatenate([part[0] for part in parts])
+    order = np.argsort(ids, kind="stable")
+    if not np.array_equal(ids[order], new.owned):
+        raise RuntimeError("moved_points: the points received are not those of the new partition")
+
+    def whole(pick):
+        return np.concatenate([pick(part) for part in parts])[order]
+
+    fields = {name: whole(lambda part: part[1][name]) for name in _per_point_fields()}
+    internal = {name: whole(lambda part: part[2][name]) for name in sorted(mp.internal)}
+    sent = int(len(old.owned) - len(kept))
+    return MaterialPoints(internal=internal, **fields), sent
+
+
 def gathered_points(mp: MaterialPoints, partition: Partition,
                     everywhere: bool = False) -> MaterialPoints | None:
     """The material points of every rank, in global order, on rank 0 (None on the others), or

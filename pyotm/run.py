@@ -592,6 +592,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
         "threads": sim.threads, "omp_proc_bind": proc_bind(), "mpi_ranks": sim.ranks.size,
         "mpi_payload_bytes_per_step": _payload_per_step(sim, totals),
         "mpi_rebalances": sim.rebalances,
+        "mpi_rebalanced_points": sim.rebalanced_points,
         "peak_rss_mb_per_rank": totals.get("peak_rss_mb_per_rank"),
         "pyotm_version": __version__,
         "phase_seconds": totals["phase_seconds"],

@@ -19,7 +19,7 @@ import numpy as np
 from . import _kernels, assembly, maxent
 from ._threads import using_threads
 from .distributed import (GlobalPoints, ListCollective, Partition, PointHalo, Ranks,
-                          gathered_points, owned_points)
+                          gathered_points, moved_points, owned_points)
 from .erosion import unconnected_failed
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
@@ -158,6 +158,7 @@ class Simulation:
         self._dt = 0.0  # the step under way (none between steps)
         self.steps_here = 0  # steps of this process (a resumed run's count starts again)
         self.rebalances = 0  # decompositions made again during the run (rebalance)
+        self.rebalanced_points = 0  # the points that changed rank in them
         self._make_point_work_arrays()
         stretch_squared = np.linalg.eigvalsh(mp.F @ np.swapaxes(mp.F, 1, 2))
         mp.stretch_min[...] = np.sqrt(stretch_squared[:, 0])
@@ -185,30 +186,49 @@ class Simulation:
         """Keep the points of ``body`` that this rank owns (:class:`~pyotm.distributed.Partition`,
         balanced by the live points) as the problem's material points, and what eq. (3) reads
         of all of them (:class:`~pyotm.distributed.GlobalPoints`). The nodes stay whole."""
-        self.partition = Partition(self.ranks, body.x, ~body.discarded)
-        self.global_points = GlobalPoints.of(body)
+        partition = Partition(self.ranks, body.x, ~body.discarded)
+        self._adopt(partition, GlobalPoints.of(body), owned_points(body, partition.owned))
+
+    def _adopt(self, partition: Partition, body: GlobalPoints, owned: MaterialPoints) -> None:
+        """Make ``partition`` the split of the points, ``body`` what eq. (3) reads of all of them
+        and ``owned`` this rank's points (the problem's material points)."""
+        self.partition, self.global_points = partition, body
         erosion = self.problem.erosion
         reach = 0.0 if erosion is None else erosion.epsilon + erosion.neighbours.skin
-        self.point_halo = PointHalo(self.partition, reach)
-        self.problem.material_points = owned_points(body, self.partition.owned)
+        self.point_halo = PointHalo(partition, reach)
+        self.problem.material_points = owned
 
     def rebalance(self, imbalance: float) -> bool:
         """Split the body between the ranks again when the live points have drifted: when the
         busiest rank holds more than ``(1 + imbalance)`` times the mean of the ranks' live
         points (points are discarded where the body erodes, so the work moves). Every rank
-        must call it; returns whether it did. Done as :meth:`restore` from the state in
-        memory, which every rank then holds whole for a moment: the steps that follow are
-        those the state gives, whatever the split (to round-off, the order of the nodal sums).
+        must call it; returns whether it did. The positions and live flags of every point are
+        gathered for the new bisection, with what eq. (3) reads of them; of the rest, only the
+        points that change rank move (:func:`~pyotm.distributed.moved_points`, counted in
+        ``rebalanced_points``). Each rank then continues as :meth:`restore` does, from bitwise
+        the state a resume of the whole body would give it: the steps that follow are those
+        the state gives, whatever the split (to round-off, the order of the nodal sums).
         """
         if not self.distributed:
             return False
         live = self.ranks.concatenate(np.array([np.count_nonzero(~self.discarded)]))
         if not live.max() > (1.0 + imbalance) * live.mean():
             return False
-        body = gathered_points(self.material_points, self.partition, everywhere=True)
+        mp, old = self.material_points, self.partition
+
+        def whole(values):
+            return old.gather_to_root(values, everywhere=True)
+
+        x = whole(mp.x)
+        new = Partition(self.ranks, x, ~whole(mp.discarded))
+        body = GlobalPoints(x=x, mass=whole(mp.mass), energy_density=whole(mp.energy_density),
+                            failed=whole(mp.failed))
+        owned, sent = moved_points(mp, old, new)
+        self.rebalanced_points += sum(self.ranks.allgather(sent))
         state = self.solver_state()
-        self._release_rows()  # this rank's: restore makes those of its new points
-        self.restore(self.nodes, body, self.time, self.step_count, state)
+        self._release_rows()  # this rank's: the restore makes those of its new points
+        self._adopt(new, body, owned)
+        self._continue_from(self.time, self.step_count, state)
         self.rebalances += 1
         return True
 
@@ -822,6 +842,11 @@ class Simulation:
         self.problem.material_points = material_points
         if self.distributed:  # decomposed again, by the live points of the checkpoint
             self._distribute(material_points)
+        self._continue_from(time, step, state)
+
+    def _continue_from(self, time: float, step: int, state: dict) -> None:
+        """The rest of :meth:`restore` once the problem holds this rank's points: the state's
+        scalars, the work arrays, the lists and the shape functions of the points."""
         self.material_points = self.problem.material_points
         self._make_point_work_arrays()
         self.state = SolverState(time=float(time), step=int(step), **{

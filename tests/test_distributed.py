@@ -170,6 +170,9 @@ def test_re_balancing_during_the_run_keeps_the_answer(one_rank, tmp_path):
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mpi_rebalances"] >= 1, summary["mpi_rebalances"]
+    # only the points that changed rank moved
+    moved = summary["mpi_rebalanced_points"]
+    assert 0 < moved < summary["mpi_rebalances"] * summary["n_material_points"], moved
     _assert_same_run(one_rank, out)
 
 
