@@ -168,10 +168,20 @@ class Partition:
     owned ids, rank after rank (``counts`` each), the order of :meth:`gather_all`."""
 
     def __init__(self, ranks: Ranks, positions: np.ndarray, live: np.ndarray):
-        self.ranks = ranks
-        self.n_points = len(positions)
         check_ranks(ranks.size, int(np.count_nonzero(live)))
-        part = Bisection(positions, ranks.size, weights=live.astype(np.float64)).part
+        self._split(ranks, Bisection(positions, ranks.size, weights=live.astype(np.float64)).part)
+
+    @classmethod
+    def of_parts(cls, ranks: Ranks, part: np.ndarray) -> "Partition":
+        """The partition in which rank ``part[p]`` owns point p (a split made elsewhere: the
+        pieces of a checkpoint as the ranks read them)."""
+        partition = cls.__new__(cls)
+        partition._split(ranks, np.asarray(part))
+        return partition
+
+    def _split(self, ranks: Ranks, part: np.ndarray) -> None:
+        self.ranks = ranks
+        self.n_points = len(part)
         self.order = np.argsort(part, kind="stable")
         self.counts = np.bincount(part, minlength=ranks.size)
         self.starts = np.concatenate([[0], np.cumsum(self.counts)])

@@ -31,8 +31,9 @@ from . import __version__, config as configuration, report
 from .errors import SimulationError, UserError
 from .observers import EnergyBalance, RunEnd
 from .output.checkpoint import (CHECKPOINT, MANIFEST as CHECKPOINT_MANIFEST, PIECES_DIR,
-                                find_checkpoint, load_checkpoint, remove_distributed_checkpoint,
-                                save_checkpoint, save_distributed_checkpoint)
+                                find_checkpoint, load_checkpoint, load_checkpoint_share,
+                                remove_distributed_checkpoint, save_checkpoint,
+                                save_distributed_checkpoint)
 from .output.rundir import (FRAMES_DIR, RUN_LOG, RunDirectory, atomic_write, check_run_dir,
                             close_run_log, on_ranks, open_run_dir, output_error, setup_run_log)
 from .output.vtk import FrameWriter, material_point_fields, node_fields
@@ -262,7 +263,11 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
                                                    outputs=run_outputs(recorded["case"]["name"])))
     with _entered(run_dir), _rank_directory(ranks, out) as mine, \
             _logged_errors(mine, setup=True):
-        nodes, mp, t, step, extra = load_checkpoint(checkpoint)  # the whole body, any R
+        # the pieces of a distributed checkpoint in shares over several ranks, else the body
+        shared = ranks.size > 1 and checkpoint.name == CHECKPOINT_MANIFEST
+        nodes, mp, t, step, extra = (load_checkpoint_share(checkpoint, ranks) if shared else
+                                     load_checkpoint(checkpoint))
+        n_points = mp.n_points if shared else len(mp)
         record = extra.pop(RUN_RECORD, None) or {}
         _check_same_run(recorded, record.get("config"), out)
         config = _resumed_config(recorded, overrides, t)
@@ -282,8 +287,8 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
             return summary
         from .cases import get_case
         case = (build_case or get_case(config["case"]["name"]).build)(config)
-        if (len(nodes), len(mp)) != (len(case.problem.nodes), len(case.problem.material_points)):
-            raise UserError(f"checkpoint {checkpoint} holds {len(nodes)} nodes and {len(mp)} "
+        if (len(nodes), n_points) != (len(case.problem.nodes), len(case.problem.material_points)):
+            raise UserError(f"checkpoint {checkpoint} holds {len(nodes)} nodes and {n_points} "
                             f"material points, but {out / CONFIG} makes {len(case.problem.nodes)} "
                             f"and {len(case.problem.material_points)}: config.toml was changed "
                             f"after the run started")
@@ -292,8 +297,8 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
                 handle.write(configuration.to_toml(config))
         log.info("pyotm %s: resuming %s", __version__, out)
         sim = _simulation(case, config, ranks)
-        sim.restore(nodes, mp, t, step, extra)
-        del nodes, mp  # the whole body: a distributed run keeps its own points of it
+        (sim.restore_share if shared else sim.restore)(nodes, mp, t, step, extra)
+        del nodes, mp  # what was read: a distributed run keeps its own points of it
         log.info("resumed at step %d, t = %.6e s (t_end = %.6e s, %d frames)", step, t,
                  config["run"]["t_end_s"], config["run"]["frames"])
         with _run_threads(sim):

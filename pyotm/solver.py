@@ -214,8 +214,19 @@ class Simulation:
         live = self.ranks.concatenate(np.array([np.count_nonzero(~self.discarded)]))
         if not live.max() > (1.0 + imbalance) * live.mean():
             return False
-        mp, old = self.material_points, self.partition
+        state = self.solver_state()
+        self._release_rows()  # this rank's: the restore makes those of its new points
+        self.rebalanced_points += self._redistribute(self.partition, self.material_points)
+        self._continue_from(self.time, self.step_count, state)
+        self.rebalances += 1
+        return True
 
+    def _redistribute(self, old: Partition, mp: MaterialPoints) -> int:
+        """Split the body again by the live points, from this rank's points ``mp`` under the
+        partition ``old``: as :meth:`_distribute` of the whole body, bitwise, but with only the
+        positions and live flags of every point gathered (with what eq. (3) reads of them) and,
+        of the rest, only the points that change rank moved
+        (:func:`~pyotm.distributed.moved_points`). Returns the points moved over the ranks."""
         def whole(values):
             return old.gather_to_root(values, everywhere=True)
 
@@ -224,13 +235,8 @@ class Simulation:
         body = GlobalPoints(x=x, mass=whole(mp.mass), energy_density=whole(mp.energy_density),
                             failed=whole(mp.failed))
         owned, sent = moved_points(mp, old, new)
-        self.rebalanced_points += sum(self.ranks.allgather(sent))
-        state = self.solver_state()
-        self._release_rows()  # this rank's: the restore makes those of its new points
         self._adopt(new, body, owned)
-        self._continue_from(self.time, self.step_count, state)
-        self.rebalances += 1
-        return True
+        return sum(self.ranks.allgather(sent))
 
     @property
     def distributed(self) -> bool:
@@ -842,6 +848,25 @@ class Simulation:
         self.problem.material_points = material_points
         if self.distributed:  # decomposed again, by the live points of the checkpoint
             self._distribute(material_points)
+        self._continue_from(time, step, state)
+
+    def restore_share(self, nodes: Nodes, share, time: float, step: int, state: dict) -> None:
+        """:meth:`restore` of a distributed run from this rank's share of a checkpoint's pieces
+        (``share``: a :class:`~pyotm.output.checkpoint.PointShare`, from
+        ``load_checkpoint_share``), which no rank holds whole: the split made again by the live
+        points of the checkpoint (:meth:`_redistribute`), bitwise the state that
+        :meth:`restore` of the whole body gives each rank. Every rank calls it."""
+        if not self.distributed:
+            raise ValueError("restore_share is for a run on several ranks; one process restores "
+                             "the whole body")
+        if len(nodes) != len(self.nodes) or share.n_points != self.n_points:
+            raise ValueError("the checkpoint does not belong to this problem (sizes differ)")
+        self.nodes = self.problem.nodes = nodes
+        part = np.empty(self.n_points, dtype=np.intp)
+        for rank, ids in enumerate(self.ranks.allgather(share.ids)):
+            part[ids] = rank
+        self._release_rows()
+        self._redistribute(Partition.of_parts(self.ranks, part), share.material_points)
         self._continue_from(time, step, state)
 
     def _continue_from(self, time: float, step: int, state: dict) -> None:

@@ -31,8 +31,8 @@ from thread_ranks import on_threads
 from pyotm.errors import UserError
 from pyotm.output import checkpoint, rundir
 from pyotm.output.checkpoint import (MANIFEST, find_checkpoint, load_checkpoint,
-                                     remove_distributed_checkpoint, save_checkpoint,
-                                     save_distributed_checkpoint)
+                                     load_checkpoint_share, remove_distributed_checkpoint,
+                                     save_checkpoint, save_distributed_checkpoint)
 from pyotm.output.vtk import GLOBAL_ID, FrameWriter, read_frame, read_pvd
 from pyotm.state import MaterialPoints, Nodes
 
@@ -291,6 +291,51 @@ def test_the_pieces_of_two_ranks_load_as_the_whole_body_bit_for_bit(tmp_path):
     recorded = set((tmp_path / rundir.MANIFEST).read_text().split("\n"))
     assert {MANIFEST, "checkpoint/", "checkpoint/0/", "checkpoint/0/nodes.npz",
             "checkpoint/0/rank0000.npz", "checkpoint/0/rank0001.npz"} <= recorded
+
+
+@pytest.mark.parametrize("size", [1, 2, 3])
+def test_ranks_read_the_pieces_in_shares_that_make_the_whole_body(tmp_path, size):
+    """load_checkpoint_share on 1, 2 and 3 thread ranks of the pieces of two: rank r reads
+    pieces r, r + R, ... (on 3 ranks the third reads none); the shares, in the order of their
+    global ids, are bitwise the whole body at those ids, and each rank has the nodes."""
+    nodes, mp = _body()
+    _checkpoint_on_two(tmp_path, nodes, mp, 1.25e-6, 7)
+    read = []
+    real = checkpoint._read
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(checkpoint, "_read", lambda path: read.append(Path(path).name) or real(path))
+    try:
+        results = on_threads(size, lambda ranks: load_checkpoint_share(tmp_path / MANIFEST,
+                                                                      ranks))
+    finally:
+        monkey.undo()
+    assert sorted(read) == sorted(["nodes.npz"] * size + ["rank0000.npz", "rank0001.npz"])
+    for rank, result in enumerate(results):
+        assert not isinstance(result, BaseException), result
+        nodes2, share, t, step, extra = result
+        expected_ids = np.sort(np.concatenate([_OWNED[p] for p in range(rank, 2, size)]
+                                              or [np.zeros(0, int)]))
+        assert share.n_points == len(mp) and np.array_equal(share.ids, expected_ids)
+        _assert_same_state((nodes2, share.material_points, t, step, extra), nodes,
+                           _own(mp, share.ids), 1.25e-6, 7)
+
+
+def test_a_bad_piece_read_by_one_rank_stops_every_rank(tmp_path):
+    """A truncated piece (read by rank 1 alone) and pieces that hold a point twice: the same
+    CheckpointError on every rank, none waits for another."""
+    nodes, mp = _body()
+    _checkpoint_on_two(tmp_path, nodes, mp, 1.25e-6, 7)
+    piece = tmp_path / "checkpoint" / "0" / "rank0001.npz"
+    whole = piece.read_bytes()
+    piece.write_bytes(whole[:len(whole) // 2])
+    results = on_threads(2, lambda ranks: load_checkpoint_share(tmp_path / MANIFEST, ranks))
+    assert all(isinstance(r, UserError) for r in results), results
+    assert "rank0001.npz" in str(results[0]) and str(results[1]) == str(results[0])
+    piece.write_bytes(whole)
+    (tmp_path / "checkpoint" / "0" / "rank0000.npz").write_bytes(whole)  # rank 1's, twice
+    results = on_threads(2, lambda ranks: load_checkpoint_share(tmp_path / MANIFEST, ranks))
+    assert all(isinstance(r, UserError) and "each of its 40 material points once" in str(r)
+               for r in results), results
 
 
 def test_a_crash_between_the_pieces_and_the_manifest_keeps_the_previous_checkpoint(

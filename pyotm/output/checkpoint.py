@@ -25,7 +25,8 @@ in a run directory:
 not name, and only the manifest's atomic replacement, after every piece is written, makes it
 the checkpoint; a crash before that leaves the previous checkpoint, with its slot, whole.
 :func:`load_checkpoint` of the manifest (or of the run directory) assembles the body from the
-pieces by their global ids, so any number of ranks resumes it.
+pieces by their global ids, so any number of ranks resumes it; :func:`load_checkpoint_share`
+gives each of several ranks a share of the pieces instead, none the whole body.
 """
 
 from __future__ import annotations
@@ -298,6 +299,93 @@ def _step_of(path: Path) -> int | None:
 def _load_pieces(path: Path):
     """The checkpoint of the manifest ``path``: the nodes and scalars of its nodes file and the
     whole body, each piece's points put at their global ids."""
+    pieces, nodes_path, time, step, n = _manifest(path)
+    nodes, extra = _read_nodes(path, nodes_path, time, step)
+    fields, internal, seen = {}, {}, np.zeros(n, dtype=np.int64)
+    for file in pieces:
+        ids, arrays = _read_piece(path, file, time, step, n, fields, internal)
+        for whole, part in zip((fields, internal), arrays):
+            for name, a in part.items():
+                if name not in whole:
+                    whole[name] = np.empty((n,) + a.shape[1:], dtype=a.dtype)
+                whole[name][ids] = a
+        np.add.at(seen, ids, 1)
+    _check_each_point_once(path, seen)
+    return nodes, _material_points(path, fields, internal), time, step, extra
+
+
+@dataclasses.dataclass
+class PointShare:
+    """A rank's share of the material points of a distributed checkpoint
+    (:func:`load_checkpoint_share`): the ``material_points`` of the pieces it read, in the
+    order of their global ``ids`` (sorted), of a body of ``n_points``."""
+
+    ids: np.ndarray
+    material_points: MaterialPoints
+    n_points: int
+
+
+def load_checkpoint_share(path, ranks):
+    """The checkpoint of the manifest ``path`` (a distributed run's, ``checkpoint.json``) read
+    by ``ranks`` (a :class:`pyotm.distributed.Ranks`) in shares: returns ``(nodes, share, time,
+    step, extra)``, with this rank's :class:`PointShare`. Every rank reads the nodes file and
+    the pieces ``rank, rank + R, ...`` of R ranks, none of the others, so that the body is
+    read once over the ranks (a rank beyond the pieces gets none). A fault in any piece, or
+    pieces that do not hold each point once, raises CheckpointError on every rank."""
+    path = Path(path)
+
+    def read():
+        pieces, nodes_path, time, step, n = _manifest(path)
+        nodes, extra = _read_nodes(path, nodes_path, time, step)
+        fields, internal, parts = {}, {}, []
+        for file in pieces[ranks.rank::ranks.size]:
+            parts.append(_read_piece(path, file, time, step, n, fields, internal))
+            for whole, arrays in zip((fields, internal), parts[-1][1]):
+                for name, a in arrays.items():
+                    whole.setdefault(name, a)
+        return nodes, extra, time, step, n, parts
+
+    nodes, extra, time, step, n, parts = on_ranks(ranks, read)
+    # the arrays every rank's pieces hold, the same names, shapes and types on each
+    layout = _layout(parts)
+    layouts = [found for found in ranks.allgather(layout) if found is not None]
+    if any(found != layouts[0] for found in layouts):
+        raise CheckpointError(f"the pieces of '{path}' do not hold the same arrays: "
+                              f"{layouts[0]} and {next(f for f in layouts if f != layouts[0])}")
+    ids = np.concatenate([np.zeros(0, dtype=np.int64), *(ids for ids, _ in parts)])
+    every_id = np.concatenate(ranks.allgather(ids))
+    _check_each_point_once(path, np.bincount(every_id, minlength=n) if len(every_id) else
+                           np.zeros(n, dtype=np.int64))
+    order = np.argsort(ids, kind="stable")
+    in_order = bool(np.all(order == np.arange(len(ids))))
+
+    def joined(k, name, shape, dtype):
+        """Array ``name`` of the rank's pieces in the order of their ids (one piece in order,
+        the usual resume on the ranks that wrote it, as read: no copy)."""
+        arrays = [part[k][name] for _, part in parts]
+        if len(arrays) == 1 and in_order:
+            return arrays[0]
+        return np.concatenate([np.empty((0, *shape), dtype=dtype), *arrays])[order]
+
+    whole = [{name: joined(k, name, shape, dtype) for name, (shape, dtype) in names.items()}
+             for k, names in enumerate(layouts[0] if layouts else ({}, {}))]
+    share = PointShare(ids=ids[order], material_points=_material_points(path, *whole),
+                       n_points=n)
+    return nodes, share, time, step, extra
+
+
+def _layout(parts) -> tuple[dict, dict] | None:
+    """The names, trailing shapes and dtypes of the arrays of ``parts`` (None: no pieces)."""
+    if not parts:
+        return None
+    _, (fields, internal) = parts[0]
+    return tuple({name: (a.shape[1:], str(a.dtype)) for name, a in sorted(arrays.items())}
+                 for arrays in (fields, internal))
+
+
+def _manifest(path: Path) -> tuple[list[Path], Path, float, int, int]:
+    """The pieces, the nodes file, the time, step and number of points of the manifest
+    ``path``."""
     try:
         manifest = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
@@ -314,21 +402,28 @@ def _load_pieces(path: Path):
         pieces = [path.parent / name for name in manifest["pieces"]]
         if len(pieces) != int(manifest["ranks"]):
             raise ValueError(f"it names {len(pieces)} pieces for {manifest['ranks']} ranks")
-        nodes_path = path.parent / manifest["nodes"]
+        nodes = path.parent / manifest["nodes"]
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"'{path}' is not a valid pyotm checkpoint: {exc!r}") from None
+    return pieces, nodes, time, step, n
 
-    def part(file: Path) -> tuple[dict, dict]:
-        data, meta = _read(file)
-        if meta.get("format") != PIECE_FORMAT or meta.get("version") != DISTRIBUTED_VERSION \
-                or meta.get("step") != step or meta.get("time") != time:
-            raise CheckpointError(f"'{file}' is not a piece of the checkpoint of '{path}' (step "
-                                  f"{step}, t = {time!r} s): it holds format "
-                                  f"{meta.get('format')!r}, step {meta.get('step')!r}, t = "
-                                  f"{meta.get('time')!r} s")
-        return data, meta
 
-    data, meta = part(nodes_path)
+def _part(path: Path, file: Path, time: float, step: int) -> tuple[dict, dict]:
+    """The arrays and metadata of ``file``, a piece (or the nodes file) of the checkpoint of the
+    manifest ``path`` at ``time`` after ``step`` steps."""
+    data, meta = _read(file)
+    if meta.get("format") != PIECE_FORMAT or meta.get("version") != DISTRIBUTED_VERSION \
+            or meta.get("step") != step or meta.get("time") != time:
+        raise CheckpointError(f"'{file}' is not a piece of the checkpoint of '{path}' (step "
+                              f"{step}, t = {time!r} s): it holds format "
+                              f"{meta.get('format')!r}, step {meta.get('step')!r}, t = "
+                              f"{meta.get('time')!r} s")
+    return data, meta
+
+
+def _read_nodes(path: Path, nodes_path: Path, time: float, step: int) -> tuple[Nodes, dict]:
+    """The nodes and the scalars (``extra``) of the nodes file of the manifest ``path``."""
+    data, meta = _part(path, nodes_path, time, step)
     try:
         nodes = Nodes(**_take(data, _NODES))
         extra = {**_take(data, _EXTRA), **meta["extra"]}
@@ -336,38 +431,48 @@ def _load_pieces(path: Path):
             raise ValueError(f"unknown arrays {sorted(data)}")
     except (KeyError, TypeError, ValueError) as exc:
         raise CheckpointError(f"'{nodes_path}' is not a valid pyotm checkpoint: {exc!r}") from exc
-    fields, internal, seen = {}, {}, np.zeros(n, dtype=np.int64)
-    for file in pieces:
-        data, _ = part(file)
-        try:
-            ids = data.pop(_GLOBAL_IDS)
-            if ids.ndim != 1 or (len(ids) and (ids.min() < 0 or ids.max() >= n)):
-                raise ValueError(f"its global ids are not indices of the {n} points")
-            for whole, arrays in ((fields, _take(data, _MP)), (internal, _take(data, _INTERNAL))):
-                if whole and arrays.keys() != whole.keys():
-                    raise ValueError(f"it holds the arrays {sorted(arrays)}, the first piece "
-                                     f"{sorted(whole)}")
-                for name, a in arrays.items():
-                    if name not in whole:
-                        whole[name] = np.empty((n,) + a.shape[1:], dtype=a.dtype)
-                    if a.shape[:1] != ids.shape or a.shape[1:] != whole[name].shape[1:] \
-                            or a.dtype != whole[name].dtype:
-                        raise ValueError(f"its array {name!r} has shape {a.shape} and dtype "
-                                         f"{a.dtype} for {len(ids)} points")
-                    whole[name][ids] = a
-            if data:
-                raise ValueError(f"unknown arrays {sorted(data)}")
-        except (KeyError, TypeError, ValueError) as exc:
-            raise CheckpointError(f"'{file}' is not a valid pyotm checkpoint: {exc!r}") from exc
-        np.add.at(seen, ids, 1)
-    if not np.all(seen == 1):
-        raise CheckpointError(f"the pieces of '{path}' do not hold each of its {n} material "
-                              f"points once")
+    return nodes, extra
+
+
+def _read_piece(path: Path, file: Path, time: float, step: int, n: int, fields: dict,
+                internal: dict) -> tuple[np.ndarray, tuple[dict, dict]]:
+    """The global ids and the arrays (fields, internal) of the piece ``file`` of a body of
+    ``n`` points, checked against the arrays ``fields`` and ``internal`` of the pieces read
+    before it (name -> an array of each; empty for the first)."""
+    data, _ = _part(path, file, time, step)
     try:
-        material_points = MaterialPoints(**fields, internal=internal)
+        ids = data.pop(_GLOBAL_IDS)
+        if ids.ndim != 1 or (len(ids) and (ids.min() < 0 or ids.max() >= n)):
+            raise ValueError(f"its global ids are not indices of the {n} points")
+        arrays = _take(data, _MP), _take(data, _INTERNAL)
+        for before, found in zip((fields, internal), arrays):
+            if before and found.keys() != before.keys():
+                raise ValueError(f"it holds the arrays {sorted(found)}, the first piece "
+                                 f"{sorted(before)}")
+            for name, a in found.items():
+                like = before.get(name, a)
+                if a.shape[:1] != ids.shape or a.shape[1:] != like.shape[1:] \
+                        or a.dtype != like.dtype:
+                    raise ValueError(f"its array {name!r} has shape {a.shape} and dtype "
+                                     f"{a.dtype} for {len(ids)} points")
+        if data:
+            raise ValueError(f"unknown arrays {sorted(data)}")
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"'{file}' is not a valid pyotm checkpoint: {exc!r}") from exc
+    return ids, arrays
+
+
+def _check_each_point_once(path: Path, seen: np.ndarray) -> None:
+    if not np.all(seen == 1):
+        raise CheckpointError(f"the pieces of '{path}' do not hold each of its {len(seen)} "
+                              f"material points once")
+
+
+def _material_points(path: Path, fields: dict, internal: dict) -> MaterialPoints:
+    try:
+        return MaterialPoints(**fields, internal=internal)
     except TypeError as exc:
         raise CheckpointError(f"'{path}' is not a valid pyotm checkpoint: {exc!r}") from exc
-    return nodes, material_points, time, step, extra
 
 
 #: the solver's arrays that version 1 kept in ``extra``, and the dataclass that holds each now
