@@ -50,8 +50,12 @@ class ExposedSurfacePressure(FacetPressure):
         if tets.ndim != 2 or tets.shape[1] != 4:
             raise ValueError(f"tets must have shape (M, 4), got {tets.shape}")
         self.n_tets = len(tets)
-        self.faces = np.ascontiguousarray(tets[:, LOCAL_FACES].reshape(-1, 3), dtype=np.intp)
-        self.owner = np.arange(len(self.faces)) // 4  # the tetrahedron of each local face
+        largest = np.iinfo(np.intc).max
+        if 4 * self.n_tets > largest or (tets.size and tets.max() > largest):
+            raise ValueError(f"{self.n_tets} tetrahedra are more than 32-bit face ids can hold")
+        # local face f is face f % 4 of tetrahedron f // 4; 32-bit ids (the whole body's faces
+        # are on every rank of a distributed run: 24 bytes a point, not 48)
+        self.faces = np.ascontiguousarray(tets[:, LOCAL_FACES].reshape(-1, 3), dtype=np.intc)
         self.neighbour, self.opposite = _face_neighbours(self.faces)
         self.loaded_boundary = np.zeros(len(self.faces), dtype=bool)
         self.loaded_boundary[_local_face_ids(tets, facets, owners)] = True
@@ -97,7 +101,7 @@ class ExposedSurfacePressure(FacetPressure):
     def _whole_region(self, failed: np.ndarray) -> np.ndarray:
         """The region by scipy's ``connected_components`` with one extra vertex, the products,
         joined to every eroded tetrahedron on the loaded boundary."""
-        owner = self.owner
+        owner = np.arange(len(self.faces), dtype=np.intc) // 4  # the tetrahedron of each face
         inner = (self.neighbour >= 0) & failed[owner] & failed[np.maximum(self.neighbour, 0)]
         sources = np.unique(owner[self.loaded_boundary & failed[owner]])
         m = self.n_tets
@@ -135,7 +139,9 @@ class ExposedSurfacePressure(FacetPressure):
         """Whether each of the local ``faces`` carries the pressure (see :meth:`loaded_faces`)."""
         neighbour = self.neighbour[faces]
         exposed = (neighbour >= 0) & region[np.maximum(neighbour, 0)]
-        return ~failed[self.owner[faces]] & (self.loaded_boundary[faces] | exposed)
+        face_ids = np.arange(len(self.faces), dtype=np.intc)[faces] if isinstance(faces, slice) \
+            else faces
+        return ~failed[face_ids // 4] & (self.loaded_boundary[faces] | exposed)
 
     def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, failed=None) -> None:
         """Add the nodal forces at time ``t`` [s], positions ``x`` (N, 3) [m] to ``f`` (N, 3) [N]
@@ -150,17 +156,17 @@ class ExposedSurfacePressure(FacetPressure):
 
 
 def _face_neighbours(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(4M,) for every local face, the tetrahedron on its other side, and the local face there
-    (the same triangle); -1 on the boundary."""
+    """(4M,) np.intc for every local face, the tetrahedron on its other side, and the local face
+    there (the same triangle); -1 on the boundary."""
     key = np.sort(faces, axis=1)
     order = np.lexsort(key.T[::-1])
     sorted_key = key[order]
     same = np.all(sorted_key[1:] == sorted_key[:-1], axis=1)
-    opposite = np.full(len(faces), -1, dtype=np.intp)
+    opposite = np.full(len(faces), -1, dtype=np.intc)
     first = order[:-1][same]
     second = order[1:][same]
     opposite[first], opposite[second] = second, first
-    neighbour = np.where(opposite >= 0, opposite // 4, -1)
+    neighbour = np.where(opposite >= 0, opposite // 4, -1).astype(np.intc)
     return neighbour, opposite
 
 
