@@ -84,3 +84,27 @@ subroutine count_listed_pairs_within(m, nnz, x, failed, indptr, indices, radius,
   end do
   !$omp end parallel do
 end subroutine count_listed_pairs_within
+
+! holding(p) = 1 where row p of the epsilon-list is one of `rows` (rows(p) /= 0) and lists a
+! point q with flagged(q) /= 0, else 0: the points of a rank whose ball may hold a hot point
+! (within_reach in pyotm/erosion.py, where the list holds the rows of the rank's points only).
+subroutine rows_listing_flagged(m, nnz, indptr, indices, flagged, rows, holding)
+  implicit none
+  integer, intent(in) :: m, nnz
+  integer, intent(in) :: indptr(m + 1), indices(nnz), flagged(m), rows(m)
+  integer, intent(inout) :: holding(m)
+  integer :: p, k
+
+  !$omp parallel do schedule(static) private(k)
+  do p = 1, m
+    holding(p) = 0
+    if (rows(p) == 0) cycle
+    do k = indptr(p) + 1, indptr(p + 1)
+      if (flagged(indices(k) + 1) /= 0) then
+        holding(p) = 1
+        exit
+      end if
+    end do
+  end do
+  !$omp end parallel do
+end subroutine rows_listing_flagged

@@ -33,3 +33,10 @@ def discarded_points(indptr, indices, failed):
         live.update(indices[indptr[p]:indptr[p + 1]].tolist())
     return np.array([bool(f) and not any(int(a) in live for a in indices[indptr[p]:indptr[p + 1]])
                      for p, f in enumerate(failed)], dtype=bool)
+
+
+def rows_listing_flagged(indptr, indices, flagged, rows):
+    """Loop-by-loop definition: 1 where row p is one of ``rows`` and lists a flagged point."""
+    return np.array([int(bool(rows[p])
+                         and any(flagged[q] for q in indices[indptr[p]:indptr[p + 1]]))
+                     for p in range(len(rows))], dtype=np.intc)

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 from scipy.spatial import cKDTree
 
 import reference_erosion as ref
@@ -556,3 +556,23 @@ def test_the_bound_covers_the_candidates_of_the_hot_points_not_only_them():
     without_r = Eigenerosion(G_C, epsilon=eps).energy_release_rate(
         mp.x[[0, 1, 3]], mp.mass[[0, 1, 3]], mp.energy_density[[0, 1, 3]], mp.failed[[0, 1, 3]])
     assert fresh[1] != without_r[1]  # r counts
+
+
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])  # checked per example
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 60), threads=st.integers(1, 2))
+def test_rows_listing_flagged_points_match_their_loop_definition(seed, m, threads,
+                                                                 no_array_copies):
+    """The kernel of ``within_reach`` on a rank's rows (fortran/erosion.f90) against its numpy
+    twin: random CSR rows (some empty), flags and row masks."""
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(0, 8, m) * (rng.random(m) < 0.8)
+    indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(np.intc)
+    indices = rng.integers(0, m, max(int(indptr[-1]), 1)).astype(np.intc)
+    flagged = (rng.random(m) < 0.2).astype(np.intc)
+    rows = (rng.random(m) < 0.6).astype(np.intc)
+    holding = np.full(m, 7, dtype=np.intc)
+    with no_array_copies(), using_threads(threads):
+        _kernels.rows_listing_flagged(indptr, indices, flagged, rows, holding)
+    np.testing.assert_array_equal(holding, ref.rows_listing_flagged(indptr, indices, flagged,
+                                                                    rows))
