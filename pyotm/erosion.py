@@ -458,11 +458,10 @@ def unconnected_failed(indptr, indices, failed, previously_discarded, values, n_
     live nodes of every rank (the points of a distributed run are split between ranks, the
     nodes are not); it is called on every rank, whatever its rows. ``live``, optional: the live
     nodes already known (np.intc (N,), 1 where a non-zero entry of an intact point's row lies;
-    the solver counts them while it lumps the nodal forces); not with ``combine_live``."""
+    the solver counts them while it lumps the nodal forces): those of these rows, which
+    ``combine_live`` then combines where it is given."""
     m = len(failed)
     given = live is not None
-    if given and combine_live is not None:
-        raise ValueError("give the live nodes or a function that combines them, not both")
     if not given:
         live = np.empty(max(n_nodes, 1), dtype=np.intc)
     elif len(live) != n_nodes or live.dtype != np.intc:
@@ -472,9 +471,9 @@ def unconnected_failed(indptr, indices, failed, previously_discarded, values, n_
     arguments = (indptr, indices if len(indices) else live,
                  values if has_values else np.zeros(1), int(has_values), failed.astype(np.intc))
     if combine_live is not None:
-        if m:
+        if not given and m:
             _kernels.live_nodes(*arguments, live)
-        else:
+        elif not given:
             live.fill(0)
         combine_live(live)
     if m:

@@ -337,9 +337,9 @@ class Simulation:
             assembly.nodal_mass_and_force(self.shape, mass_weight, force_weight, mp.stress,
                                           nodes.mass, self.force, self._assembly_work,
                                           self._intact)
-            # for the discard test (fail) of this step, which a distributed run makes by a pass;
+            # for the discard test (fail) of this step (a distributed run's: this rank's points);
             # let go with the functions (_release_shape)
-            self._intact_of = None if self.distributed else (self.shape, mp.failed.copy())
+            self._intact_of = (self.shape, mp.failed.copy())
             self._sum_nodal(nodes.mass, self.force)
             external = nodes.force_external
             self._force_external_previous[...] = external
@@ -573,9 +573,10 @@ class Simulation:
     def _counted_live_nodes(self, shape) -> np.ndarray | None:
         """The live nodes of the discard test (np.intc, 1 where an intact point's shape function
         is not zero) from the count of intact points that line 1 made with the same functions,
-        less the points failed since; None where that count does not hold (another set of
-        functions, a distributed run, whose nodes count the points of every rank): the test
-        then finds them in a pass of its own. Bitwise the same set either way."""
+        less the points failed since; in a distributed run those of this rank's points, which
+        the test then combines over the ranks. None where that count does not hold (another
+        set of functions): the test then finds them in a pass of its own. Bitwise the same set
+        either way."""
         counted = self._intact_of
         if counted is None or counted[0] is not shape or not len(self._intact):
             return None

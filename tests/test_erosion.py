@@ -318,8 +318,14 @@ def test_discarded_points_match_definition():
     live[np.unique(indices[np.repeat(~failed, np.diff(indptr))])] = 1
     assert np.array_equal(unconnected_failed(indptr, indices, failed, None, None, 120, live=live),
                           discarded)
-    with pytest.raises(ValueError, match="not both"):
-        unconnected_failed(indptr, indices, failed, None, None, 120, lambda x: None, live=live)
+    # with a function that combines them (a distributed run's ranks): the live nodes given,
+    # as they were given, and those of a pass of its own, alike
+    for given in (live.copy(), None):
+        combined = []
+        assert np.array_equal(unconnected_failed(indptr, indices, failed, None, None, 120,
+                                                 lambda x: combined.append(x.copy()),
+                                                 live=given), discarded)
+        assert np.array_equal(combined[0], live)
     with pytest.raises(ValueError, match="120 np.intc"):
         unconnected_failed(indptr, indices, failed, None, None, 120, live=live.astype(np.int64))
 
