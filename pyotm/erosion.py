@@ -471,10 +471,11 @@ def unconnected_failed(indptr, indices, failed, previously_discarded, values, n_
     arguments = (indptr, indices if len(indices) else live,
                  values if has_values else np.zeros(1), int(has_values), failed.astype(np.intc))
     if combine_live is not None:
-        if not given and m:
-            _kernels.live_nodes(*arguments, live)
-        elif not given:
-            live.fill(0)
+        if not given:  # this rank's live nodes, by a pass of its own
+            if m:
+                _kernels.live_nodes(*arguments, live)
+            else:
+                live.fill(0)
         combine_live(live)
     if m:
         _kernels.unconnected_failed_points(*arguments, int(given or combine_live is not None),

@@ -586,6 +586,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
 
     n_points = sim.n_points
     wall = totals["wall_time_s"]
+    payloads = _payload_per_step(sim, totals)  # the rank that moved most is the run's figure
     observed = {}
     for entry in entries[1:]:
         observed.update(entry)
@@ -595,7 +596,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
         "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": wall,
         "mp_steps_per_s": n_points * sim.step_count / wall if wall > 0 else None,
         "threads": sim.threads, "omp_proc_bind": proc_bind(), "mpi_ranks": sim.ranks.size,
-        "mpi_payload_bytes_per_step": _payload_per_step(sim, totals),
+        "mpi_payload_bytes_per_step": None if payloads is None else max(payloads),
         "mpi_rebalances": sim.rebalances,
         "mpi_rebalanced_points": sim.rebalanced_points,
         "peak_rss_mb_per_rank": totals.get("peak_rss_mb_per_rank"),
@@ -615,13 +616,13 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
     return summary
 
 
-def _payload_per_step(sim, totals) -> float | None:
-    """The bytes of the steps' collectives per step of the rank that moved most (None on one
-    rank or before a step); the run's part since its start or resume."""
+def _payload_per_step(sim, totals) -> list[float] | None:
+    """Every rank's bytes of the steps' collectives per step, since the run's start or resume
+    (None on one rank or before a step)."""
     payload = totals.get("mpi_payload_bytes_per_rank")
     if sim.ranks.size == 1 or not sim.steps_here or not payload:
         return None
-    return max(payload) / sim.steps_here
+    return [moved / sim.steps_here for moved in payload]
 
 
 def _per_rank_entries(sim, totals) -> dict | None:
@@ -631,9 +632,7 @@ def _per_rank_entries(sim, totals) -> dict | None:
     own = totals.get("per_mpi_rank")
     if own is None:
         return None
-    payload = totals.get("mpi_payload_bytes_per_rank")
-    per_step = None if not payload or not sim.steps_here else [b / sim.steps_here for b in payload]
-    return {**own, "mpi_payload_bytes_per_step": per_step}
+    return {**own, "mpi_payload_bytes_per_step": _payload_per_step(sim, totals)}
 
 
 def _summarise_failed_rank(sim, case, config, run_dir: Path, error: str, totals: dict) -> None:
