@@ -294,7 +294,7 @@ def test_the_pieces_of_two_ranks_load_as_the_whole_body_bit_for_bit(tmp_path):
 
 
 @pytest.mark.parametrize("size", [1, 2, 3])
-def test_ranks_read_the_pieces_in_shares_that_make_the_whole_body(tmp_path, size):
+def test_ranks_read_the_pieces_in_shares_that_make_the_whole_body(tmp_path, size, monkeypatch):
     """load_checkpoint_share on 1, 2 and 3 thread ranks of the pieces of two: rank r reads
     pieces r, r + R, ... (on 3 ranks the third reads none); the shares, in the order of their
     global ids, are bitwise the whole body at those ids, and each rank has the nodes."""
@@ -302,13 +302,9 @@ def test_ranks_read_the_pieces_in_shares_that_make_the_whole_body(tmp_path, size
     _checkpoint_on_two(tmp_path, nodes, mp, 1.25e-6, 7)
     read = []
     real = checkpoint._read
-    monkey = pytest.MonkeyPatch()
-    monkey.setattr(checkpoint, "_read", lambda path: read.append(Path(path).name) or real(path))
-    try:
-        results = on_threads(size, lambda ranks: load_checkpoint_share(tmp_path / MANIFEST,
-                                                                      ranks))
-    finally:
-        monkey.undo()
+    monkeypatch.setattr(checkpoint, "_read",
+                        lambda path: read.append(Path(path).name) or real(path))
+    results = on_threads(size, lambda ranks: load_checkpoint_share(tmp_path / MANIFEST, ranks))
     assert sorted(read) == sorted(["nodes.npz"] * size + ["rank0000.npz", "rank0001.npz"])
     for rank, result in enumerate(results):
         assert not isinstance(result, BaseException), result
