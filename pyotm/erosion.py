@@ -317,12 +317,10 @@ def within_reach(energy_density, failed, indptr, indices, critical_energy_densit
     hot_mask = ~failed & (energy_density >= critical_energy_density * (1.0 - REACH_MARGIN))
     if rows is not None:
         # the rows that list a hot point (fortran/erosion.f90, one pass over the rows' entries)
-        holding = np.empty(len(failed), dtype=np.intc)
+        holding = np.zeros(len(failed), dtype=np.intc)
         if len(indices):
             _kernels.rows_listing_flagged(indptr, indices, hot_mask.astype(np.intc),
                                           rows.astype(np.intc), holding)
-        else:
-            holding.fill(0)
         near = hot_mask | holding.astype(bool)
         return np.flatnonzero(near & rows & ~failed).astype(np.intc)
     hot = np.flatnonzero(hot_mask).astype(np.intc)

@@ -354,8 +354,7 @@ def load_checkpoint_share(path, ranks):
                               f"{layouts[0]} and {next(f for f in layouts if f != layouts[0])}")
     ids = np.concatenate([np.zeros(0, dtype=np.int64), *(ids for ids, _ in parts)])
     every_id = np.concatenate(ranks.allgather(ids))
-    _check_each_point_once(path, np.bincount(every_id, minlength=n) if len(every_id) else
-                           np.zeros(n, dtype=np.int64))
+    _check_each_point_once(path, np.bincount(every_id, minlength=n))
     order = np.argsort(ids, kind="stable")
     in_order = bool(np.all(order == np.arange(len(ids))))
 
