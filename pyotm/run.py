@@ -476,7 +476,10 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         if ranks.size > 1:  # the other ranks wait in a collective of the step: end them all
             print(f"pyotm: the simulation stopped on MPI rank {ranks.rank}: {exc}; the last good "
                   f"checkpoint and frames are kept", file=sys.stderr, flush=True)
-            _summarise_failed_rank(sim, case, config, run_dir, error,
+            for observer in started:  # their tables complete, before the process ends
+                observer.close()
+            started = []
+            _summarise_failed_rank(sim, case, config, observers, run_dir, error,
                                    accounting.totals(collective=False))
             ranks.abort(3)
     except Interrupted as stop:
@@ -635,11 +638,12 @@ def _per_rank_entries(sim, totals) -> dict | None:
     return {**own, "mpi_payload_bytes_per_step": _payload_per_step(sim, totals)}
 
 
-def _summarise_failed_rank(sim, case, config, run_dir: Path, error: str, totals: dict) -> None:
-    """summary.json of a distributed run that failed on this rank, written by it before it ends
-    every rank (the others wait in a collective, so the body cannot be gathered): the status,
-    the error, the rank, where the run stopped and its parameters; not the observers' entries,
-    which need the whole body, nor the report. A rank that cannot write it says so in the log
+def _summarise_failed_rank(sim, case, config, observers, run_dir: Path, error: str,
+                           totals: dict) -> None:
+    """summary.json of a distributed run that failed on this rank, and its report, written by it
+    before it ends every rank (the others wait in a collective and cannot be reached): the
+    status, the error, the rank, where the run stopped, its parameters and the entries of its
+    observers (:func:`_failed_rank_entries`). A rank that cannot write them says so in the log
     and ends the run all the same."""
     summary = {
         "status": "failed", "error": error, "failed_on_mpi_rank": sim.ranks.rank,
@@ -652,12 +656,39 @@ def _summarise_failed_rank(sim, case, config, run_dir: Path, error: str, totals:
     try:
         with contextlib.ExitStack() as stack:
             if not sim.ranks.is_root:  # rank 0 has the run directory open; the others record
-                stack.enter_context(RunDirectory(run_dir, lock=False))  # the file in its manifest
+                stack.enter_context(RunDirectory(run_dir, lock=False))  # the files in its manifest
+            entries = _failed_rank_entries(sim, observers, run_dir)
+            summary = {**summary, **entries, **case.summary} if entries else summary
             with atomic_write(run_dir / SUMMARY, "w") as handle:
                 json.dump(_finite_or_none(summary), handle, indent=2, default=_json_default,
                           allow_nan=False)
-    except (OSError, TypeError, ValueError) as problem:
+            try:
+                report.make_report(run_dir)
+            except Exception as problem:  # noqa: BLE001 - the ranks must still be ended
+                log.error("the report of the failed run could not be made: %s: %s",
+                          type(problem).__name__, problem)
+    except (OSError, TypeError, ValueError, UserError) as problem:
         log.error("the summary of the failed run could not be written: %s", problem)
+
+
+def _failed_rank_entries(sim, observers, run_dir: Path) -> dict:
+    """The observers' entries of a distributed run that failed on this rank, as one process
+    makes them: from the last good checkpoint, the whole body read from its pieces, and the
+    tables in the run directory (rank 0's, flushed at every row: the same rows as this rank's,
+    every row a sum over the ranks made alike on each). Empty, with the reason in the log,
+    where they cannot be made: the rank must go on to end the run whatever went wrong here."""
+    try:
+        _, body, _, _, _ = load_checkpoint(run_dir)
+        end = RunEnd(status="failed", material_points=body, out=run_dir)
+        entries = [observer.finish(sim, end) for observer in observers]
+    except Exception as problem:  # noqa: BLE001 - whatever it is, the ranks must still be ended
+        log.error("the observers' entries of the failed run could not be made: %s: %s",
+                  type(problem).__name__, problem)
+        return {}
+    observed = {}
+    for entry in entries[1:]:
+        observed.update(entry)
+    return {**observed, **entries[0]}
 
 
 def _finite_or_none(value):

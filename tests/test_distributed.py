@@ -186,11 +186,14 @@ def test_bad_input_on_two_ranks_is_one_line_from_rank_0_and_exit_2_everywhere(tm
     assert not out.exists()
 
 
-@needs_mpi
-def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path):
-    """A SimulationError on rank 1 alone (the other waits for it in the next collective): the
-    failing rank says so in one line and MPI_Abort ends every rank with a non-zero status."""
-    script = tmp_path / "fail_on_rank_1.py"
+#: the step at which the failing-rank tests raise, after erosion has started (tiny cap, 8 us)
+FAIL_AT_STEP = 50
+
+
+def _failing_run(tmp_path: Path, name: str, rank: int) -> Path:
+    """A script that runs the tiny cap to 8 us with a SimulationError raised on ``rank`` alone
+    (the others wait for it in the next collective) at step FAIL_AT_STEP; its run directory."""
+    script = tmp_path / f"{name}.py"
     script.write_text(
         "import sys\n"
         "from pyotm import cli, solver\n"
@@ -198,25 +201,50 @@ def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path):
         "original = solver.Simulation.constitutive_update\n"
         "def broken(self, dt):\n"
         "    original(self, dt)\n"
-        "    if self.ranks.rank == 1 and self.step_count == 5:\n"
+        f"    if self.ranks.rank == {rank} and self.step_count == {FAIL_AT_STEP}:\n"
         "        raise SimulationError('constitutive update of material point 7 gave NaN',\n"
         "                              step=self.step_count, time=self.time, point=7)\n"
         "solver.Simulation.constitutive_update = broken\n"
-        f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '2', '--quiet',\n"
-        f"                   '--out', {str(tmp_path / 'run')!r}]))\n")
-    done = _run_script(2, script)
-    assert done.returncode != 0
-    assert "the simulation stopped on MPI rank 1: constitutive update of material point 7" \
-        in done.stderr
-    # the failing rank wrote the summary, and recorded it as pyotm's in the run directory
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["status"] == "failed" and summary["failed_on_mpi_rank"] == 1, summary
-    assert "material point 7" in summary["error"] and summary["mpi_ranks"] == 2
-    assert summary["n_steps"] == 5 and summary["parameters"]["config"]["case"]["name"] == "cap"
-    assert "summary.json" in (tmp_path / "run" / MANIFEST).read_text().splitlines()
-    from pyotm.report import make_report  # and the report of the run reads it
+        f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '8', '--quiet',\n"
+        f"                   '--out', {str(tmp_path / name)!r}]))\n")
+    return script
 
-    assert "status: failed" in make_report(tmp_path / "run").read_text()
+
+@needs_mpi
+@pytest.mark.parametrize("failing", [1, 0])
+def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path, failing):
+    """A SimulationError on one rank alone: the failing rank says so in one line and MPI_Abort
+    ends every rank with a non-zero status. Before, it writes the summary and the report as
+    one process that fails at the same step does: its observers' entries from the last good
+    checkpoint (the whole body read from the pieces) and the tables of the run directory;
+    summary entries and tables those of the one process to RTOL, the counts equal."""
+    done = _run_script(2, _failing_run(tmp_path, "run", rank=failing))
+    assert done.returncode != 0
+    assert f"the simulation stopped on MPI rank {failing}: constitutive update of material point 7" \
+        in done.stderr
+    one = subprocess.run([sys.executable, str(_failing_run(tmp_path, "one", rank=0))],
+                         capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert one.returncode != 0 and "material point 7" in one.stderr
+    # the failing rank wrote the summary, and recorded it as pyotm's in the run directory
+    summary, reference = (json.loads((tmp_path / d / "summary.json").read_text())
+                          for d in ("run", "one"))
+    assert summary["status"] == "failed" and summary["failed_on_mpi_rank"] == failing, summary
+    assert "material point 7" in summary["error"] and summary["mpi_ranks"] == 2
+    assert summary["n_steps"] == FAIL_AT_STEP == reference["n_steps"]
+    assert summary["parameters"]["config"]["case"]["name"] == "cap"
+    entries = ("v_mid_final_m_per_s", "eroded_mass_fraction", "discarded_mass_fraction",
+               "drive_work_J", "fragment_radius_mean_mm", "fragment_radius_volume_weighted_mm")
+    for key in entries:
+        np.testing.assert_allclose(summary[key], reference[key], rtol=RTOL, err_msg=key)
+    assert 0 < reference["eroded_mass_fraction"] < 1 and reference["n_fragments"] >= 1
+    for key in ("n_fragments", "n_single_point_fragments", "witness_eroded"):
+        assert summary[key] == reference[key], key
+    _assert_same_run(tmp_path / "one", tmp_path / "run")
+    recorded = (tmp_path / "run" / MANIFEST).read_text().splitlines()
+    for name in ("summary.json", "fragments.csv", "velocity.csv"):
+        assert name in recorded, name
+    assert "status: failed" in (tmp_path / "run" / "report.txt").read_text()  # the rank's
 
 
 @needs_mpi
