@@ -269,20 +269,6 @@ def moved_points(mp: MaterialPoints, old: Partition, new: Partition) -> tuple[Ma
     return MaterialPoints(internal=internal, **fields), sent
 
 
-def gathered_points(mp: MaterialPoints, partition: Partition,
-                    everywhere: bool = False) -> MaterialPoints | None:
-    """The material points of every rank, in global order, on rank 0 (None on the others), or
-    with ``everywhere`` on every rank."""
-    def whole(local):
-        return partition.gather_to_root(local, everywhere)
-
-    fields = {name: whole(getattr(mp, name)) for name in _per_point_fields()}
-    internal = {k: whole(v) for k, v in sorted(mp.internal.items())}
-    if not (everywhere or partition.ranks.is_root):
-        return None
-    return MaterialPoints(internal=internal, **fields)
-
-
 def _per_point_fields() -> tuple[str, ...]:
     import dataclasses
     return tuple(f.name for f in dataclasses.fields(MaterialPoints) if f.name != "internal")

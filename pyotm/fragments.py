@@ -102,7 +102,7 @@ class Fragments:
         return text
 
 
-def find_fragments(positions, volumes, failed, components=None) -> Fragments:
+def find_fragments(positions, volumes, failed, components=None, ranks=None) -> Fragments:
     """Fragments of the intact material points (paper §4).
 
     positions (M, 3) current positions [m]; volumes (M,) current volumes [m^3], > 0 for intact
@@ -110,6 +110,13 @@ def find_fragments(positions, volumes, failed, components=None) -> Fragments:
     components: optional (M,) integers, equal for the intact points of one fragment (the labels
     that :func:`pyotm.distributed_fragments.fragment_components` finds across ranks); without
     it the connected components of the overlap graph (:func:`overlap_components`).
+
+    ranks: in a distributed run (:class:`pyotm.distributed.Ranks`, every rank calls it), the
+    points given are this rank's own and ``components`` their labels across the ranks: every
+    fragment's sums over its points are then added over the ranks (``sum_to_all``), so that
+    every rank holds the whole table and the ``labels`` of its own points. A fragment whose
+    points one rank holds gets bitwise one process's values (its sums add zeros from the
+    others); one that crosses ranks agrees to round-off (its partial sums add in another order).
     """
     x_all = np.asarray(positions, dtype=np.float64)
     m = len(x_all)
@@ -120,6 +127,9 @@ def find_fragments(positions, volumes, failed, components=None) -> Fragments:
     if v_all.shape != (m,) or failed.shape != (m,) or failed.dtype != np.bool_:
         raise ValueError(f"volumes (float) and failed (bool) must have shape ({m},), got "
                          f"{v_all.shape} and {failed.shape} {failed.dtype}")
+    if ranks is not None and components is None:
+        raise ValueError("find_fragments: the points of a rank (ranks given) need their "
+                         "components across the ranks")
     intact = np.flatnonzero(~failed)
     x, vol = x_all[intact], v_all[intact]
     if not np.all(np.isfinite(x)) or not np.all(vol > 0.0):
@@ -131,11 +141,15 @@ def find_fragments(positions, volumes, failed, components=None) -> Fragments:
         components = np.asarray(components)
         if components.shape != (m,):
             raise ValueError(f"components must have shape ({m},), got {components.shape}")
-        kinds, comp = np.unique(components[intact], return_inverse=True)
-        n_frag, comp = len(kinds), comp.reshape(-1).astype(np.intp)
-    n_points = np.bincount(comp, minlength=n_frag)
-    volume = np.bincount(comp, weights=vol, minlength=n_frag)
-    centroid, normal, thickness = _thickness(x, vol, comp, n_points, volume)
+        kinds = np.unique(components[intact])
+        if ranks is not None:  # every rank's fragments, in the order of their labels
+            kinds = np.unique(np.concatenate(ranks.allgather(kinds)))
+        n_frag = len(kinds)
+        comp = np.searchsorted(kinds, components[intact]).astype(np.intp)
+    sums = _Sums(comp, n_frag, ranks)
+    n_points = np.rint(sums.of(np.ones(len(comp)))).astype(np.intp)
+    volume = sums.of(vol)
+    centroid, normal, thickness = _thickness(x, vol, comp, n_points, volume, sums)
     disk_radius = np.sqrt(volume / (np.pi * thickness))
     order = np.lexsort((centroid[:, 2], centroid[:, 1], centroid[:, 0], -n_points, -volume))
     rank = np.empty(n_frag, dtype=np.intp)
@@ -144,6 +158,27 @@ def find_fragments(positions, volumes, failed, components=None) -> Fragments:
     return Fragments(labels=labels, n_points=n_points[order], volume=volume[order],
                      thickness=thickness[order], disk_radius=disk_radius[order],
                      centroid=centroid[order], normal=normal[order])
+
+
+class _Sums:
+    """Per-fragment sums of per-point values: ``np.bincount`` over the points' fragments
+    ``comp`` (P,), then, with ``ranks``, added over the ranks (one ``sum_to_all`` a call,
+    whatever the number of columns)."""
+
+    def __init__(self, comp: np.ndarray, n_frag: int, ranks=None):
+        self.comp, self.n_frag, self.ranks = comp, n_frag, ranks
+
+    def of(self, values: np.ndarray, points: np.ndarray | None = None) -> np.ndarray:
+        """(F,) or (F, k): the sums of ``values`` (P,) or (P, k) over each fragment's points
+        (only those of ``points``, an index into them, where given)."""
+        comp = self.comp if points is None else self.comp[points]
+        columns = values[:, None] if values.ndim == 1 else values
+        out = np.empty((self.n_frag, columns.shape[1]))
+        for k in range(columns.shape[1]):
+            out[:, k] = np.bincount(comp, weights=columns[:, k], minlength=self.n_frag)
+        if self.ranks is not None:
+            self.ranks.sum_to_all(out)
+        return out[:, 0] if values.ndim == 1 else out
 
 
 def overlap_components(x: np.ndarray, vol: np.ndarray) -> tuple[int, np.ndarray]:
@@ -166,29 +201,31 @@ def overlap_components(x: np.ndarray, vol: np.ndarray) -> tuple[int, np.ndarray]
     return n_frag, comp.astype(np.intp)
 
 
-def _weighted_mean(comp, weight, values, volume):
-    """Per-fragment volume-weighted mean of ``values`` (P,) or (P, k)."""
-    if values.ndim == 1:
-        return np.bincount(comp, weights=weight * values, minlength=len(volume)) / volume
-    return np.stack([_weighted_mean(comp, weight, values[:, k], volume)
-                     for k in range(values.shape[1])], axis=1)
+def _weighted_mean(sums, weight, values, volume, points=None):
+    """Per-fragment volume-weighted mean of ``values`` (P,) or (P, k) (of the points
+    ``points`` only, where given)."""
+    products = weight * values if values.ndim == 1 else weight[:, None] * values
+    totals = sums.of(products, points)
+    return totals / volume if values.ndim == 1 else totals / volume[:, None]
 
 
-def _second_moments(comp, weight, a, volume):
+def _second_moments(sums, weight, a, volume, points=None):
     """Per-fragment volume-weighted means of a_i a_j, (F, k, k), for a (P, k)."""
     k = a.shape[1]
+    pairs = [(i, j) for i in range(k) for j in range(i, k)]
+    means = _weighted_mean(sums, weight, np.stack([a[:, i] * a[:, j] for i, j in pairs], axis=1),
+                           volume, points)
     out = np.empty((len(volume), k, k))
-    for i in range(k):
-        for j in range(i, k):
-            out[:, i, j] = out[:, j, i] = _weighted_mean(comp, weight, a[:, i] * a[:, j], volume)
+    for column, (i, j) in enumerate(pairs):
+        out[:, i, j] = out[:, j, i] = means[:, column]
     return out
 
 
-def _thickness(x, vol, comp, n_points, volume):
+def _thickness(x, vol, comp, n_points, volume, sums):
     """Centroid, thickness direction and slab-equivalent thickness of every fragment."""
-    centroid = _weighted_mean(comp, vol, x, volume)
+    centroid = _weighted_mean(sums, vol, x, volume)
     d = x - centroid[comp]
-    cov = _second_moments(comp, vol, d, volume)
+    cov = _second_moments(sums, vol, d, volume)
     lam, axes = np.linalg.eigh(cov)                       # ascending: axes[..., 0] is the normal
     normal = axes[:, :, 0]
     w = np.einsum("pi,pi->p", d, normal[comp])             # distance to the tangent plane
@@ -196,30 +233,31 @@ def _thickness(x, vol, comp, n_points, volume):
     lam = np.maximum(lam, 0.0)                             # round-off of a flat or line cloud
     plate = ((n_points >= MIN_POINTS_CURVED) & (lam[:, 1] > PLATE_ASPECT * lam[:, 0])
              & (lam[:, 1] > 1e-12 * lam[:, 2]))
-    if plate.any():
-        residual = _remove_curvature(d, w, vol, comp, axes, lam, plate, volume)
-    mean = _weighted_mean(comp, vol, residual, volume)
-    s2 = np.maximum(_weighted_mean(comp, vol, residual**2, volume) - mean**2, 0.0)
-    h2 = _weighted_mean(comp, vol, np.cbrt(vol) ** 2, volume)
+    if plate.any():  # the same on every rank: n_points and lam are the fragments' own
+        residual = _remove_curvature(d, w, vol, comp, axes, lam, plate, volume, sums)
+    moments = _weighted_mean(sums, vol, np.column_stack([residual, residual**2,
+                                                         np.cbrt(vol) ** 2]), volume)
+    mean, mean2, h2 = moments[:, 0], moments[:, 1], moments[:, 2]
+    s2 = np.maximum(mean2 - mean**2, 0.0)
     return centroid, normal, np.sqrt(12.0 * s2 + h2)
 
 
-def _remove_curvature(d, w, vol, comp, axes, lam, plate, volume):
+def _remove_curvature(d, w, vol, comp, axes, lam, plate, volume, sums):
     """Distances to a least-squares quadratic mid-surface w = f(u, v) of every plate fragment.
 
     (u, v) are the in-plane principal coordinates, scaled by their standard deviations so that
     the normal equations are well conditioned; the distance is measured along the surface normal.
     Points of other fragments keep their distance ``w`` to the tangent plane.
     """
-    pts = plate[comp]
+    pts = np.flatnonzero(plate[comp])
     residual = w.copy()
     d, w, vol, comp = d[pts], w[pts], vol[pts], comp[pts]
     su, sv = np.sqrt(lam[:, 2])[comp], np.sqrt(lam[:, 1])[comp]
     u = np.einsum("pi,pi->p", d, axes[:, :, 2][comp]) / su
     v = np.einsum("pi,pi->p", d, axes[:, :, 1][comp]) / sv
     basis = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)
-    normal_matrix = _second_moments(comp, vol, basis, volume)
-    rhs = _weighted_mean(comp, vol, basis * w[:, None], volume)
+    normal_matrix = _second_moments(sums, vol, basis, volume, pts)
+    rhs = _weighted_mean(sums, vol, basis * w[:, None], volume, pts)
     ev = np.linalg.eigvalsh(normal_matrix[plate])
     fit = np.flatnonzero(plate)[ev[:, 0] > 1e-10 * ev[:, -1]]
     coef = np.zeros((len(volume), 6))

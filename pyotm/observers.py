@@ -13,12 +13,17 @@ An observer implements
 
 In a distributed run (:mod:`pyotm.distributed`) every rank calls ``start``, ``after_step`` and
 ``close`` with its own points (a sum over them goes through ``sim.ranks.sums``), rank 0 alone
-``finish``, with the whole body in ``end.material_points``.
-Optional: ``final_frame_fields`` (a dict of material-point fields, set by ``finish``, added to
-the last VTK frame), ``progress() -> str`` (shown after the progress bar) and
+``finish``. ``end.material_points`` is the whole body in one process and, where a run failed,
+the last good checkpoint's whole body; at the end of a distributed run that finished it is None
+(no rank holds the body): what an observer needs of every rank's points it reduces in
+``on_every_rank_at_end``.
+Optional: ``final_frame_fields`` (a dict of material-point fields added to the last VTK frame:
+of the whole body, set by ``finish``, in one process; of this rank's points, set by
+``on_every_rank_at_end``, on every rank of a distributed run, each of which writes its piece of
+that frame before rank 0's ``finish``), ``progress() -> str`` (shown after the progress bar) and
 ``on_every_rank_at_end(sim)``: called on every rank, with its own points, after the last step of
 a run that finished and before rank 0's ``finish`` (the place for a collective over the ranks'
-points, such as the fragments' labels across ranks).
+points, such as the fragments' labels and table across ranks; one process calls it too).
 This module holds the observers every case may use: the energy balance (``energies.csv``,
 always recorded) and the eroded and discarded mass fractions (``erosion.csv``).
 """
@@ -41,7 +46,8 @@ EROSION_COLUMNS = ["t_s", "eroded_mass_fraction", "discarded_mass_fraction"]
 @dataclass
 class RunEnd:
     """How a run ended: ``status`` ("finished" or "failed"), ``material_points`` of the last good
-    state (the last checkpoint's where the simulation failed), the run directory ``out``."""
+    state, the whole body (the last checkpoint's where the simulation failed; None at the end
+    of a distributed run that finished), the run directory ``out``."""
 
     status: str
     material_points: object

@@ -490,29 +490,28 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         for observer in started:
             observer.close()
     totals = accounting.totals()
+    totals["mpi_payload_bytes_per_rank"] = ranks.gather(ranks.payload_bytes)  # the steps'
     if status == "finished":
         for observer in observers:
             if hasattr(observer, "on_every_rank_at_end"):
                 observer.on_every_rank_at_end(sim)
-    velocity = _point_velocity(sim) if status == "finished" else None  # the last frame's
+    if status == "finished" and sim.distributed:  # the last frame: every rank its piece
+        _write_frame(sim, case, frames, **_final_frame_fields(observers))
+    velocity = (_point_velocity(sim) if status == "finished" and not sim.distributed
+                else None)  # one process's last frame
     sim.release_work_arrays()  # the analysis below does not need them beside its temporaries
     if status == "failed":  # the state in memory is the broken one: use the last good one
         _, mp, _, _, _ = load_checkpoint(run_dir)
-    else:
-        mp = sim.gathered_material_points()  # the whole body on rank 0
-    if status == "finished":
-        velocity = sim.gathered(velocity)
+    else:  # the whole body in one process; the ranks' observers reduced over their own
+        mp = None if sim.distributed else sim.material_points
     totals["peak_rss_mb_per_rank"] = ranks.gather(_peak_rss_mb())
-    totals["mpi_payload_bytes_per_rank"] = ranks.gather(ranks.payload_bytes)
-    if not ranks.is_root:  # rank 0 analyses and writes the end of the run
+    if not ranks.is_root:  # rank 0 writes the end of the run
         return {"status": status, "rank": ranks.rank}
     end = RunEnd(status=status, material_points=mp, out=out)
     entries = [observer.finish(sim, end) for observer in observers]
-    if status == "finished":
-        fields = {}
-        for observer in observers:
-            fields.update(getattr(observer, "final_frame_fields", {}))
-        _write_frame(sim, case, frames, velocity=velocity, material_points=mp, **fields)
+    if status == "finished" and not sim.distributed:
+        _write_frame(sim, case, frames, velocity=velocity, material_points=mp,
+                     **_final_frame_fields(observers))
     summary = _summarise(sim, case, config, out, status, error, totals, entries)
     if status == "failed":
         raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
@@ -538,29 +537,27 @@ def _point_velocity(sim: Simulation) -> np.ndarray:
     return interpolate_to_points(sim.shape, sim.nodes.v)
 
 
+def _final_frame_fields(observers) -> dict:
+    """The per-point fields the observers add to the last frame (``final_frame_fields``)."""
+    fields = {}
+    for observer in observers:
+        fields.update(getattr(observer, "final_frame_fields", {}))
+    return fields
+
+
 def _write_frame(sim: Simulation, case, frames: FrameWriter, velocity=None,
                  material_points=None, **extra_fields) -> None:
     """A frame of the current state, written by every rank: each its own points' piece (one
-    process: the whole frame). ``material_points``, ``velocity (M, 3)`` and ``extra_fields``:
-    the whole body, its velocities and per-point fields, held by rank 0 alone (the last frame,
-    with the fragments it labels, after the shape functions were released), which rank 0 then
-    writes, in the ranks' pieces of a distributed run."""
-    if material_points is None:
-        mp = sim.material_points
-        fields = material_point_fields(mp, velocity=_point_velocity(sim) if velocity is None
-                                       else velocity)
-        fields.update(extra_fields)
-        frames.write(sim.time, mp, fields, sim.nodes, node_fields(sim.nodes),
-                     global_ids=sim.global_ids(np.arange(len(mp))))
-        return
-    fields = material_point_fields(material_points, velocity=velocity)
+    process: the whole frame), with the per-point ``extra_fields`` of those points. One
+    process's last frame, written after the shape functions were released, is that of
+    ``material_points``, with their ``velocity (M, 3)``."""
+    mp = sim.material_points if material_points is None else material_points
+    if velocity is None:
+        velocity = _point_velocity(sim)
+    fields = material_point_fields(mp, velocity=velocity)
     fields.update(extra_fields)
-    if not sim.distributed:
-        frames.write(sim.time, material_points, fields, sim.nodes, node_fields(sim.nodes))
-        return
-    pieces = [sim.partition.owned_by(r) for r in range(sim.ranks.size)]
-    frames.write_gathered(sim.time, material_points, fields, pieces, sim.nodes,
-                          node_fields(sim.nodes))
+    frames.write(sim.time, mp, fields, sim.nodes, node_fields(sim.nodes),
+                 global_ids=sim.global_ids(np.arange(len(mp))))
 
 
 def _checkpoint(sim: Simulation, run_dir: Path, accounting: RunAccounting, config: dict) -> None:

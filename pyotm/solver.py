@@ -19,7 +19,7 @@ import numpy as np
 from . import _kernels, assembly, maxent
 from ._threads import using_threads
 from .distributed import (GlobalPoints, ListCollective, Partition, PointHalo, Ranks,
-                          gathered_points, moved_points, owned_points)
+                          moved_points, owned_points)
 from .erosion import unconnected_failed
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
@@ -259,19 +259,6 @@ class Simulation:
         packed[:, 0], packed[:, 1:] = mass, force
         self.ranks.sum_to_all(packed)
         mass[...], force[...] = packed[:, 0], packed[:, 1:]
-
-    def gathered_material_points(self) -> MaterialPoints | None:
-        """The material points of the whole body: this rank's own, or in a distributed run
-        those of every rank in the body's order on rank 0 (None on the others; every rank must
-        call it)."""
-        if not self.distributed:
-            return self.material_points
-        return gathered_points(self.material_points, self.partition)
-
-    def gathered(self, values: np.ndarray) -> np.ndarray | None:
-        """A per-point array of this rank's points for the whole body (as
-        :meth:`gathered_material_points`)."""
-        return values if not self.distributed else self.partition.gather_to_root(values)
 
     # ---------------------------------------------------------------- the state's scalars
     # (SolverState; the per-node and per-point state lives in Nodes and MaterialPoints)

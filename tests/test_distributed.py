@@ -135,6 +135,17 @@ def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
     assert files[0] == [re.sub(r"_mp_(\d+)\.vtu$", r"_mp_\1.pvtu", f) for f in files[1]]
     # the frames' times: the run's, to round-off
     np.testing.assert_allclose(np.array(times[0], float), np.array(times[1], float), rtol=RTOL)
+    # the last frame, a piece from every rank with the fragments of its points: one rank's
+    from pyotm.output.vtk import read_frame
+
+    (x, data), (x1, data1) = (read_frame(d / [n for n in f if "_mp_" in n][-1])
+                              for d, f in ((out, files[0]), (one_rank, files[1])))
+    assert np.array_equal(data["fragment_id"], data1["fragment_id"])
+    assert len(np.unique(data1["fragment_id"][data1["fragment_id"] >= 0])) == \
+        summary["n_fragments"] + summary["n_single_point_fragments"]
+    np.testing.assert_allclose(x, x1, rtol=RTOL, atol=RTOL * np.abs(x1).max())
+    velocity, velocity1 = data["velocity"], data1["velocity"]
+    np.testing.assert_allclose(velocity, velocity1, rtol=RTOL, atol=RTOL * np.abs(velocity1).max())
 
 
 @needs_mpi

@@ -1,7 +1,8 @@
 """Fragments labelled across ranks (pyotm/distributed_fragments.py), on ranks that are threads
 of this process: the partition of the intact points into fragments is that of one process's
 overlap graph whatever the split of the points between the ranks, and each fragment's label is
-its least global id on every rank."""
+its least global id on every rank; the table the ranks make from those labels
+(``find_fragments(..., ranks=...)``) is one process's."""
 
 import numpy as np
 import pytest
@@ -117,3 +118,93 @@ def test_given_components_give_the_table_of_the_overlap_graph():
     assert np.array_equal(given_components.labels, own.labels)
     with pytest.raises(ValueError, match="components"):
         find_fragments(x, vol, failed, components=relabelled[:-1])
+
+
+def _tables_on_ranks(owner, x, vol, failed):
+    """Every rank's Fragments made by the ranks from their own points and labels, and the
+    points each rank holds."""
+    size = int(owner.max()) + 1
+
+    def table(ranks):
+        mine = np.flatnonzero(owner == ranks.rank)
+        own = fragment_components(ranks, x[mine], vol[mine], failed[mine], mine)
+        return mine, find_fragments(x[mine], vol[mine], failed[mine], components=own,
+                                    ranks=ranks)
+
+    results = on_threads(size, table)
+    for result in results:
+        if isinstance(result, BaseException):
+            raise result
+    return results
+
+
+FIELDS = ("n_points", "volume", "thickness", "disk_radius", "centroid", "normal")
+#: what one process's table gives to round-off (the normal's sign is arbitrary, and so is its
+#: direction across a line of points)
+TABLE_FIELDS = FIELDS[:-1]
+
+
+@pytest.mark.parametrize("size", [2, 3, 4])
+@pytest.mark.parametrize("split", ["planes", "dealt"])
+def test_the_ranks_make_the_table_of_one_process(size, split):
+    """The mixed cloud (disks, some curved-plate fits, a line, scattered points), volumes
+    varied by +-20 % so that no two fragments tie, a seventeenth failed: every rank holds the
+    same table, bitwise, and it is one process's to 1e-12 (the fragments that cross ranks add
+    their partial sums in another order), in the same order; each rank's labels are one
+    process's labels of its points."""
+    x = mixed_cloud()
+    rng = np.random.default_rng(size)
+    vol = H**3 * rng.uniform(0.8, 1.2, len(x))
+    failed = np.zeros(len(x), bool)
+    failed[::17] = True
+    if split == "planes":
+        owner = np.searchsorted(np.quantile(x[:, 0], np.arange(1, size) / size), x[:, 0])
+    else:
+        owner = rng.integers(0, size, len(x))
+        owner[:size] = np.arange(size)
+    serial = find_fragments(x, vol, failed)
+    results = _tables_on_ranks(owner, x, vol, failed)
+    crossing = 0
+    for mine, fragments in results:
+        assert np.array_equal(fragments.labels, serial.labels[mine])
+        for name in FIELDS:
+            assert np.array_equal(getattr(fragments, name), getattr(results[0][1], name)), name
+        for name in TABLE_FIELDS:
+            np.testing.assert_allclose(getattr(fragments, name), getattr(serial, name),
+                                       rtol=1e-12, atol=1e-12 * H, err_msg=name)
+    for fragment in range(len(serial)):
+        crossing += len(np.unique(owner[serial.labels == fragment])) > 1
+    assert crossing >= 1 and np.count_nonzero(serial.n_points >= 10) >= 2
+
+
+def test_a_fragment_on_one_rank_has_bitwise_one_process_values():
+    """The fragments whose points one rank holds: their sums add zeros from the other ranks,
+    so their rows are bitwise one process's (the dealt-out points make every multi-point
+    fragment cross ranks, so the split here is by the points' x)."""
+    x = mixed_cloud()
+    vol = H**3 * np.random.default_rng(5).uniform(0.8, 1.2, len(x))
+    failed = np.zeros(len(x), bool)
+    owner = (x[:, 0] > 4e-3).astype(int)  # the disk at x = 5 mm and its scattered neighbours
+    serial = find_fragments(x, vol, failed)
+    (_, fragments), _ = _tables_on_ranks(owner, x, vol, failed)
+    whole = [f for f in range(len(serial)) if len(np.unique(owner[serial.labels == f])) == 1]
+    assert len(whole) >= len(serial) - 2
+    for name in FIELDS:
+        assert np.array_equal(getattr(fragments, name)[whole], getattr(serial, name)[whole]), name
+
+
+def test_a_rank_without_intact_points_has_the_table_too():
+    x = mixed_cloud()
+    vol = H**3 * np.random.default_rng(2).uniform(0.8, 1.2, len(x))
+    owner = (x[:, 0] > np.median(x[:, 0])).astype(int)
+    failed = owner == 1
+    serial = find_fragments(x, vol, failed)
+    for mine, fragments in _tables_on_ranks(owner, x, vol, failed):
+        assert np.array_equal(fragments.labels, serial.labels[mine])
+        assert fragments.table() == serial.table()
+
+
+def test_the_points_of_a_rank_need_their_components():
+    x = mixed_cloud()
+    with pytest.raises(ValueError, match="components"):
+        find_fragments(x, np.full(len(x), H**3), np.zeros(len(x), bool), ranks=object())

@@ -430,8 +430,7 @@ def test_each_form_replaces_the_other_and_the_later_step_is_the_checkpoint(tmp_p
 def test_frames_of_two_thread_ranks_read_back_as_the_whole_body(tmp_path):
     """FrameWriter on two ranks: the pieces of each rank's points, the .pvtu that names them
     (read by vtkXMLPUnstructuredGridReader) and a .pvd that lists it; pyotm's read_frame gives
-    the whole body's arrays in its order, and the last frame, written whole by rank 0 in the
-    same pieces, the same."""
+    the whole body's arrays in its order, in each of two frames."""
     nodes, mp = _body()
     fields = {"mass": mp.mass, "failed": mp.failed, "F": mp.F, "flag": mp.internal["flag"]}
 
@@ -439,13 +438,12 @@ def test_frames_of_two_thread_ranks_read_back_as_the_whole_body(tmp_path):
         with rundir.RunDirectory(tmp_path) if ranks.is_root else contextlib.nullcontext():
             frames = FrameWriter(tmp_path, "cap", ranks=ranks)
             ids = _OWNED[ranks.rank]
-            frames.write(1e-6, _own(mp, ids), {k: v[ids] for k, v in fields.items()}, nodes,
-                         global_ids=ids)
-            if ranks.is_root:
-                frames.write_gathered(2e-6, mp, fields, _OWNED, nodes)
+            for time in (1e-6, 2e-6):
+                frames.write(time, _own(mp, ids), {k: v[ids] for k, v in fields.items()}, nodes,
+                             global_ids=ids)
             return frames.frame
 
-    assert on_threads(2, write) == [2, 1]
+    assert on_threads(2, write) == [2, 2]
     entries = read_pvd(tmp_path / "cap.pvd")
     assert [(t, name, f) for t, name, f in entries] == [
         (1e-6, "material_points", "frames/cap_mp_000000.pvtu"),

@@ -38,6 +38,15 @@ class ThreadRanks:
     def alltoall(self, values: list) -> list:
         return [sent[self.rank] for sent in self._exchange(list(values))]
 
+    def sum_to_all(self, array) -> None:
+        """``array`` replaced by its sum over the ranks, added in rank order (so the same bits
+        on every rank, as MPI's reduce to rank 0 and broadcast give them)."""
+        parts = self._exchange(array.copy())
+        total = parts[0].copy()
+        for part in parts[1:]:
+            total += part
+        array[...] = total
+
 
 def on_threads(size: int, action) -> list:
     """``action(ranks)`` on ``size`` thread ranks: each rank's result, or what it raised."""

@@ -374,26 +374,6 @@ class FrameWriter:
                  root_only=True)
         self.frame += 1
 
-    def write_gathered(self, time: float, mp: MaterialPoints, mp_fields: dict, pieces,
-                       nodes: Nodes | None = None, nodes_fields: dict | None = None) -> None:
-        """Write one frame of the whole body ``mp`` (its fields ``mp_fields``) in the pieces of
-        a distributed writer, on rank 0 alone: ``pieces`` are the global ids of each rank's
-        points (what rank r would write, in its order). The frame a distributed run's rank 0
-        makes of what it holds whole (the last one, with the fragments it labels); on one rank
-        it is :meth:`write`."""
-        if self.ranks is None:
-            self.write(time, mp, mp_fields, nodes, nodes_fields)
-            return
-        files = [self._file("mp", rank=r) for r in range(len(pieces))]
-        self._record(files)
-        for file, ids in zip(files, pieces):
-            ids = np.asarray(ids, dtype=np.int64)
-            fields = {name: np.asarray(values)[ids] for name, values in mp_fields.items()}
-            fields[GLOBAL_ID] = ids
-            write_points(file, mp.x[ids], fields, time=time, compressor=self.compressor)
-        self._index(time, files, fields, nodes, nodes_fields)
-        self.frame += 1
-
     def _record(self, pieces) -> None:
         """Rank 0: the names of a distributed frame's files, recorded before any is written."""
         for file in (self._file("mp", ".pvtu"), *pieces):

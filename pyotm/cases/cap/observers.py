@@ -62,13 +62,15 @@ class Fragments:
     """``fragments.csv`` at the end of the run (paper §4, :mod:`pyotm.fragments`) from the last
     good state, the fragment of each point in the last frame (``fragment_id``); summary: the
     count and disk-radius statistics [mm], overall and by fragment size. A distributed run
-    labels the fragments across its ranks; rank 0 makes the table from those labels."""
+    that finishes labels the fragments across its ranks and makes their table from the ranks'
+    own points (every rank holds it, and the labels of its points for its piece of the last
+    frame); rank 0 writes it."""
 
     outputs = ("fragments.csv",)
 
     def start(self, sim, out, resume_from):
         self.final_frame_fields = {}
-        self.components = None
+        self.fragments = None
 
     def after_step(self, sim, t_before):
         pass
@@ -78,19 +80,23 @@ class Fragments:
 
     def on_every_rank_at_end(self, sim):
         """In a distributed run, the fragments of the ranks' points labelled across the ranks
-        (:func:`pyotm.distributed_fragments.fragment_components`), gathered on rank 0."""
+        (:func:`pyotm.distributed_fragments.fragment_components`) and their table
+        (``find_fragments(..., ranks=...)``)."""
         if not sim.distributed:
             return
         mp = sim.material_points
         own = fragment_components(sim.ranks, mp.x, mp.volume, mp.failed,
                                   sim.global_ids(np.arange(len(mp))))
-        self.components = sim.gathered(own)
+        self.fragments = find_fragments(mp.x, mp.volume, mp.failed, components=own,
+                                        ranks=sim.ranks)
+        self.final_frame_fields = {"fragment_id": self.fragments.labels}
 
     def finish(self, sim, end):
-        mp = end.material_points
-        components = self.components if end.status == "finished" else None
-        fragments = find_fragments(mp.x, mp.volume, mp.failed, components=components)
-        self.final_frame_fields = {"fragment_id": fragments.labels}
+        fragments = self.fragments if end.status == "finished" else None
+        if fragments is None:  # one process, or the last good state of a failed run: whole
+            mp = end.material_points
+            fragments = find_fragments(mp.x, mp.volume, mp.failed)
+            self.final_frame_fields = {"fragment_id": fragments.labels}
         with atomic_write(end.out / "fragments.csv", "w", encoding="utf-8") as handle:
             handle.write(fragments.table())
         stats = fragments.statistics()

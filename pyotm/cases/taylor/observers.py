@@ -106,16 +106,27 @@ class TaylorShape:
     def close(self):
         self.series.close()
 
+    def on_every_rank_at_end(self, sim):
+        """The largest plastic strain of the points of every rank (None for a material without
+        one), the entry of a run that finished."""
+        eps = sim.material_points.internal.get("plastic_strain")
+        largest = float(eps.max()) if eps is not None and len(eps) else -np.inf
+        self.max_plastic_strain = None if eps is None else -sim.ranks.min(-largest)
+
     def finish(self, sim, end):
+        if end.status == "finished":
+            max_plastic_strain = self.max_plastic_strain
+        else:  # the last good state's, the whole body
+            eps = end.material_points.internal.get("plastic_strain")
+            max_plastic_strain = None if eps is None else float(eps.max())
         length, face = bar_shape(sim.nodes, self.wall, self.face)
         z, r = profile(sim.nodes, self.wall, self.layer)
         with atomic_write(end.out / "profile.csv", "w", encoding="utf-8") as handle:
             handle.write("z_m,radius_m\n" + "".join(f"{float(a)!r},{float(b)!r}\n"
                                                   for a, b in zip(z, r)))
         self._plot(end.out / "profile.png", z, r, sim.time)
-        eps = end.material_points.internal.get("plastic_strain")
         return {"final_length_mm": length * 1e3, "impact_face_radius_mm": face * 1e3,
-                "max_plastic_strain": None if eps is None else float(eps.max())}
+                "max_plastic_strain": max_plastic_strain}
 
     def _plot(self, path, z, r, t):
         import matplotlib
