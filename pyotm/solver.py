@@ -507,6 +507,8 @@ class Simulation:
         for row, weight in zip(lumped, (mp.volume0 * J, mp.volume0)):
             assembly.nodal_mass_and_force(shape, np.where(live, weight, 0.0), zero, mp.stress,
                                           row, unused, self._assembly_work)
+        if self.distributed:  # a node's volumes come from the points of every rank
+            self.ranks.sum_to_all(lumped)
         ratio = np.divide(lumped[0], lumped[1], out=np.ones(len(nodes.x)), where=lumped[1] > 0)
         psi_node, p_node = self.material.volumetric(ratio)
         nodal = np.zeros_like(nodes.x)

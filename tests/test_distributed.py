@@ -149,6 +149,32 @@ def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
 
 
 @needs_mpi
+def test_the_taylor_bar_on_two_ranks_is_one_rank_s(tmp_path):
+    """The Taylor bar (the averaged nodal pressure of Bonet & Burton: nodal volumes lumped from
+    the points of every rank) to 5 us on 2 ranks: the shape, wall-force and energy tables of
+    one rank to RTOL, the steps equal. With each rank's volumes alone (the pressure averaged at
+    the nodes its points reach from its own points only) the tables were 4e-7 off at 5 us, and
+    to 80 us the bar took 13,865 steps against 13,818, its final length 0.19 % off."""
+    runs = {}
+    for ranks in (1, 2):
+        runs[ranks] = tmp_path / f"r{ranks}"
+        done = _run(ranks, "run", "taylor", "--resolution", "tiny", "--t-end", "5", "--quiet",
+                    "--out", str(runs[ranks]))
+        assert done.returncode == 0, done.stderr
+    for name in ("shape.csv", "wall_force.csv", "energies.csv"):
+        ta, tb = _table(runs[1] / name), _table(runs[2] / name)
+        assert ta.keys() == tb.keys() and len(ta["t_s"]) == len(tb["t_s"]) > 100, name
+        for column in ta:
+            scale = np.max(np.abs(ta[column]), initial=0.0)
+            np.testing.assert_allclose(tb[column], ta[column], rtol=RTOL, atol=RTOL * scale,
+                                       err_msg=f"{name}: {column}")
+    one, two = (json.loads((runs[r] / "summary.json").read_text()) for r in (1, 2))
+    assert one["n_steps"] == two["n_steps"] and two["mpi_ranks"] == 2
+    for key in ("final_length_mm", "impact_face_radius_mm", "max_plastic_strain"):
+        np.testing.assert_allclose(two[key], one[key], rtol=RTOL, err_msg=key)
+
+
+@needs_mpi
 def test_a_checkpoint_of_two_ranks_resumes_on_one_and_on_four(one_rank, tmp_path):
     """The checkpoint holds the whole body (gathered by rank 0), so any number of ranks resumes
     it: R = 2 to 5 us, then R = 4 (and, from a copy, R = 1) to 10 us give the uninterrupted
