@@ -183,6 +183,7 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
     case = (build_case or definition.build)(config)
     body = case.problem.material_points
     check_ranks(ranks.size, len(body) - int(np.count_nonzero(body.discarded)))
+    del body  # a distributed run keeps its own points of it: the rest goes with the split
     run_dir = _on_root(ranks, lambda: open_run_dir(out_dir, overwrite=overwrite,
                                                    outputs=run_outputs(case.name)))
     with _entered(run_dir), _rank_directory(ranks, Path(out_dir)) as out:

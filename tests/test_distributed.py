@@ -175,6 +175,57 @@ def test_the_taylor_bar_on_two_ranks_is_one_rank_s(tmp_path):
 
 
 @needs_mpi
+def test_kalthoffs_plate_on_two_ranks_is_one_rank_s(tmp_path):
+    """Kalthoff's plate to 40 us (its crack starts at about 22 us) on 2 ranks: the crack path,
+    erosion and energy tables of one rank to RTOL, the same points failed at the same steps."""
+    runs = {}
+    for ranks in (1, 2):
+        runs[ranks] = tmp_path / f"r{ranks}"
+        done = _run(ranks, "run", "kalthoff", "--resolution", "tiny", "--t-end", "40", "--quiet",
+                    "--out", str(runs[ranks]))
+        assert done.returncode == 0, done.stderr
+    for name in ("crack.csv", "erosion.csv", "energies.csv"):
+        ta, tb = _table(runs[1] / name), _table(runs[2] / name)
+        assert ta.keys() == tb.keys() and len(ta["t_s"]) == len(tb["t_s"]), name
+        for column in ta:
+            scale = np.max(np.abs(ta[column]), initial=0.0)
+            np.testing.assert_allclose(tb[column], ta[column], rtol=RTOL, atol=RTOL * scale,
+                                       err_msg=f"{name}: {column}")
+    one, two = (json.loads((runs[r] / "summary.json").read_text()) for r in (1, 2))
+    assert one["n_steps"] == two["n_steps"] and one["n_crack_points"] == two["n_crack_points"] > 0
+    np.testing.assert_allclose(two["crack_initiation_time_us"], one["crack_initiation_time_us"],
+                               rtol=RTOL)
+
+
+@needs_mpi
+def test_no_rank_keeps_the_whole_body_once_it_has_its_share(tmp_path):
+    """The body the case builds is let go on every rank once the rank holds its own points:
+    no reference to it outlives the split (the paper cap on 2 ranks: 145 MB a rank)."""
+    script = tmp_path / "body.py"
+    script.write_text(
+        "import gc, sys, weakref\n"
+        "from pyotm import cli, run, solver\n"
+        "bodies = []\n"
+        "split = solver.Simulation._distribute\n"
+        "def distribute(self, body):\n"
+        "    bodies.append(weakref.ref(body))\n"
+        "    split(self, body)\n"
+        "solver.Simulation._distribute = distribute\n"
+        "loop = run._time_loop\n"
+        "def time_loop(sim, *args, **kwargs):\n"
+        "    gc.collect()\n"
+        "    print(f'rank {sim.ranks.rank}: body alive {bodies[0]() is not None}', flush=True)\n"
+        "    return loop(sim, *args, **kwargs)\n"
+        "run._time_loop = time_loop\n"
+        f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '0.2', '--quiet',\n"
+        f"                   '--out', {str(tmp_path / 'run')!r}]))\n")
+    done = _run_script(2, script)
+    assert done.returncode == 0, done.stderr
+    assert sorted(done.stdout.splitlines()[:2]) == ["rank 0: body alive False",
+                                                    "rank 1: body alive False"], done.stdout
+
+
+@needs_mpi
 def test_a_checkpoint_of_two_ranks_resumes_on_one_and_on_four(one_rank, tmp_path):
     """The checkpoint holds the whole body (gathered by rank 0), so any number of ranks resumes
     it: R = 2 to 5 us, then R = 4 (and, from a copy, R = 1) to 10 us give the uninterrupted
