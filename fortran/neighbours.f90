@@ -448,3 +448,20 @@ subroutine bounding_box(n, x, active, low, high)
   low = [l1, l2, l3]
   high = [h1, h2, h3]
 end subroutine bounding_box
+
+! inside(p) = 1 where active(p) /= 0 and low <= x(:, p) <= high in every coordinate, else 0, in
+! one parallel pass (the points of a rank within reach of another rank's box: PointHalo).
+subroutine flagged_in_box(n, x, active, low, high, inside)
+  implicit none
+  integer, intent(in) :: n, active(n)
+  real(8), intent(in) :: x(3, n), low(3), high(3)
+  integer, intent(inout) :: inside(n)
+  integer :: p
+  !$omp parallel do schedule(static)
+  do p = 1, n
+    inside(p) = merge(1, 0, active(p) /= 0 .and. x(1, p) >= low(1) .and. x(1, p) <= high(1) &
+                      .and. x(2, p) >= low(2) .and. x(2, p) <= high(2) &
+                      .and. x(3, p) >= low(3) .and. x(3, p) <= high(3))
+  end do
+  !$omp end parallel do
+end subroutine flagged_in_box

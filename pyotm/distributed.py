@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from .decomposition import Bisection
 from .errors import UserError
 from .launch import launched_ranks
@@ -327,23 +328,25 @@ class PointHalo:
             return current
         from mpi4py import MPI
         comm, size = ranks.comm, ranks.size
-        live = np.flatnonzero(intact)
-        x_live = x[live]
+        live = np.ascontiguousarray(intact, dtype=np.intc)
+        any_live = bool(live.any())
         box = np.empty(6)
-        if len(live):
-            box[:3], box[3:] = x_live.min(axis=0), x_live.max(axis=0)
+        if any_live:  # one pass each in the kernels: numpy's reductions along the points'
+            box[:3], box[3:] = _kernels.bounding_box(x.T, live)  # axis are strided
         else:
             box[:3], box[3:] = np.inf, -np.inf
         boxes = np.empty((size, 6))
         comm.Allgather(box, boxes)
         counts = np.zeros(size, dtype=np.int64)
         records = []
+        inside = np.empty(len(live), dtype=np.intc)
         for r in range(size):  # in rank order: the order of the send buffer
             lo, hi = boxes[r, :3] - self.reach, boxes[r, 3:] + self.reach
-            if r == ranks.rank or not len(live) or np.any(lo > hi) \
+            if r == ranks.rank or not any_live or np.any(lo > hi) \
                     or np.any(lo > box[3:]) or np.any(hi < box[:3]):
                 continue  # this rank, an empty one, or one whose reach misses all of ours
-            near = live[np.all((x_live >= lo) & (x_live <= hi), axis=1)]
+            _kernels.flagged_in_box(x.T, live, lo, hi, inside)
+            near = np.flatnonzero(inside)
             counts[r] = len(near)
             records.append(np.column_stack([owned[near].astype(np.float64), x[near],
                                             energy_density[near]]))

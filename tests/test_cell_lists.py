@@ -302,3 +302,29 @@ def test_missing_count_kernel_against_numpy_for_the_epsilon_lists(no_array_copie
     listed[rows, indices] = True
     assert np.array_equal(missing, np.sum(close & ~listed, axis=1))  # 0 for the failed points
     assert np.any(missing > 0) and np.any((missing == 0) & (failed == 0))
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_box_kernels_equal_their_numpy_twins(no_array_copies, threads):
+    """bounding_box and flagged_in_box (PointHalo's two passes) against numpy: the box of the
+    flagged points, and the flagged points within a box whose faces pass through points (the
+    comparisons are inclusive), a point off in each coordinate, and none flagged."""
+    rng = np.random.default_rng(7)
+    x = rng.random((2_000, 3))
+    x[:50] = np.round(x[:50], 1)  # on the box's faces below
+    flags = (rng.random(2_000) < 0.7).astype(np.intc)
+    low, high = np.array([0.2, 0.1, 0.3]), np.array([0.8, 0.7, 0.9])
+    inside = np.empty(2_000, dtype=np.intc)
+    with using_threads(threads), no_array_copies():
+        box = _kernels.bounding_box(x.T, flags)
+        _kernels.flagged_in_box(x.T, flags, low, high, inside)
+    on = flags.astype(bool)
+    np.testing.assert_array_equal(box[0], x[on].min(axis=0))
+    np.testing.assert_array_equal(box[1], x[on].max(axis=0))
+    twin = on & np.all((x >= low) & (x <= high), axis=1)
+    np.testing.assert_array_equal(inside.astype(bool), twin)
+    assert np.any(twin & np.any((x == low) | (x == high), axis=1))  # ties on a face are in
+    assert 0 < twin.sum() < on.sum()
+    flags[:] = 0
+    _kernels.flagged_in_box(x.T, flags, low, high, inside)
+    assert not inside.any()
