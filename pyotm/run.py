@@ -43,6 +43,7 @@ from .binding import proc_bind
 from .accounting import RunAccounting
 from .distributed import Ranks, check_ranks
 from .solver import Simulation
+from .state import shared_initial_state
 
 log = logging.getLogger("pyotm.run")
 
@@ -180,7 +181,7 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
     estimate_size = estimate_size or definition.estimate_size
     if estimate_size is not None:
         check_memory(estimate_size(config), definition.resolution_text(config))
-    case = (build_case or definition.build)(config)
+    case = _built(build_case or definition.build, config, ranks)
     body = case.problem.material_points
     check_ranks(ranks.size, len(body) - int(np.count_nonzero(body.discarded)))
     del body  # a distributed run keeps its own points of it: the rest goes with the split
@@ -195,6 +196,14 @@ def run_case(config: dict | None, build_case, out_dir, *, overwrite: bool = Fals
             with _run_threads(sim):
                 return _time_loop(sim, case, config, out, None, progress,
                                   run_dir=Path(out_dir).absolute())
+
+
+def _built(build, config: dict, ranks: Ranks):
+    """The case ``build(config)`` makes; on several ranks, with the points' starting state
+    shared (:func:`~pyotm.state.shared_initial_state`): each rank makes its own points' when it
+    takes its share of the body."""
+    with shared_initial_state() if ranks.size > 1 else contextlib.nullcontext():
+        return build(config)
 
 
 def _simulation(case, config: dict, ranks: Ranks) -> Simulation:
@@ -287,7 +296,7 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
             summary["resumed"] = "already finished"
             return summary
         from .cases import get_case
-        case = (build_case or get_case(config["case"]["name"]).build)(config)
+        case = _built(build_case or get_case(config["case"]["name"]).build, config, ranks)
         if (len(nodes), n_points) != (len(case.problem.nodes), len(case.problem.material_points)):
             raise UserError(f"checkpoint {checkpoint} holds {len(nodes)} nodes and {n_points} "
                             f"material points, but {out / CONFIG} makes {len(case.problem.nodes)} "

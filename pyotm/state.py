@@ -6,9 +6,28 @@ The layout follows ``shared/design/ARCHITECTURE.md``. Every array is C-ordered a
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from dataclasses import dataclass, field
 
 import numpy as np
+
+_SHARED_INITIAL_STATE = contextvars.ContextVar("pyotm_shared_initial_state", default=False)
+
+
+@contextlib.contextmanager
+def shared_initial_state():
+    """Within it, :meth:`MaterialPoints.undeformed` gives the state every point starts with (F =
+    I, zero stress, W, multipliers, unit stretches) as read-only views of one value, which hold
+    no memory per point, until a rank copies its own points' out of them
+    (``pyotm.distributed.owned_points``). For the body that every rank of a distributed run
+    builds whole before it keeps its share (pyotm.run); a builder that writes an initial
+    deformation or stress into those arrays makes its own instead."""
+    token = _SHARED_INITIAL_STATE.set(True)
+    try:
+        yield
+    finally:
+        _SHARED_INITIAL_STATE.reset(token)
 
 
 @dataclass
@@ -106,22 +125,32 @@ class MaterialPoints:
 
     @classmethod
     def undeformed(cls, x, volume, density, spacing, length0=None) -> "MaterialPoints":
-        """Points at rest in the reference configuration; ``length0`` defaults to ``spacing``."""
+        """Points at rest in the reference configuration; ``length0`` defaults to ``spacing``.
+        Under :func:`shared_initial_state` their starting state is views of one value."""
         x = np.ascontiguousarray(x, dtype=np.float64)
         m = len(x)
         volume = np.ascontiguousarray(volume, dtype=np.float64)
+        if _SHARED_INITIAL_STATE.get():
+            def same(value):
+                return np.broadcast_to(np.asarray(value, dtype=np.float64), (m, *np.shape(value)))
+
+            state = {"F": same(np.eye(3)), "stress": same(np.zeros((3, 3))),
+                     "energy_density": same(0.0), "stretch_min": same(1.0),
+                     "stretch_max": same(1.0), "lam0": same(np.zeros(3)),
+                     "lam_past": same(np.zeros((3, 3)))}
+        else:
+            state = {"F": np.tile(np.eye(3), (m, 1, 1)), "stress": np.zeros((m, 3, 3)),
+                     "energy_density": np.zeros(m)}
         return cls(
             x=x,
             mass=density * volume,
             volume=volume.copy(),
             volume0=volume.copy(),
-            F=np.tile(np.eye(3), (m, 1, 1)),
-            stress=np.zeros((m, 3, 3)),
-            energy_density=np.zeros(m),
             failed=np.zeros(m, dtype=bool),
             spacing=np.broadcast_to(np.asarray(spacing, dtype=np.float64), (m,)).copy(),
             length0=np.broadcast_to(np.asarray(spacing if length0 is None else length0,
                                                dtype=np.float64), (m,)).copy(),
+            **state,
         )
 
     def __len__(self) -> int:

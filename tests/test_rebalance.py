@@ -67,3 +67,32 @@ def test_a_split_that_does_not_change_moves_nothing():
         return sent
 
     assert on_threads(2, rebalance) == [0, 0]
+
+
+def test_a_shared_initial_state_gives_each_rank_the_points_of_the_plain_body():
+    """MaterialPoints.undeformed under shared_initial_state (the body every rank of a
+    distributed run builds): the starting state is read-only views of one value, no memory a
+    point; a rank's share taken from it (owned_points) is writable and bitwise the share of the
+    plain body, every per-point array."""
+    from pyotm.state import shared_initial_state
+
+    rng = np.random.default_rng(3)
+    x, volume = rng.random((500, 3)), rng.random(500) * 1e-9
+    plain = MaterialPoints.undeformed(x, volume, 7900.0, 2e-3)
+    with shared_initial_state():
+        shared = MaterialPoints.undeformed(x, volume, 7900.0, 2e-3)
+    for name in ("F", "stress", "energy_density", "stretch_min", "stretch_max", "lam0",
+                 "lam_past"):
+        values = getattr(shared, name)
+        assert values.strides[0] == 0 and not values.flags.writeable, name
+        assert np.array_equal(values, getattr(plain, name)), name
+    assert MaterialPoints.undeformed(x, volume, 7900.0, 2e-3).F.flags.writeable  # outside it
+    ids = np.sort(rng.choice(500, 170, replace=False))
+    mine, expected = owned_points(shared, ids), owned_points(plain, ids)
+    for name in _per_point_fields():
+        got = getattr(mine, name)
+        assert got.flags.writeable and got.flags.c_contiguous, name
+        assert got.dtype == getattr(expected, name).dtype, name
+        assert np.array_equal(got, getattr(expected, name)), name
+    with pytest.raises(ValueError, match="read-only"):
+        shared.F[0, 0, 0] = 2.0
