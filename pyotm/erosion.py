@@ -135,12 +135,24 @@ class EpsilonNeighbours:
         self.indptr = self.indices = None
         self.checked_list = None  # the indices array that Eigenerosion last validated
         self._box_work = BoxWork()  # the bound's boxes, kept between steps
+        self._listing_others = None  # (indices, rows, their rows that list others)
 
     def release(self) -> None:
         """Let the list go; the next :meth:`update` builds it again."""
         self.indptr = self.indices = self.checked_list = self._x_reference = None
         self._covered = 0.0
         self._box_work = BoxWork()
+        self._listing_others = None
+
+    def rows_listing_others(self, rows: np.ndarray) -> np.ndarray:
+        """(M,) np.intc: 1 at the rows of the list's ``rows`` (bool, a rank's points) that list
+        a point outside them (a ghost), the only rows in which a hot ghost can appear
+        (:func:`within_reach`); found once a list and ``rows``."""
+        cached = self._listing_others
+        if cached is None or cached[0] is not self.indices or cached[1] is not rows:
+            others = _rows_listing(self.indptr, self.indices, ~rows, rows.astype(np.intc))
+            self._listing_others = cached = (self.indices, rows, others)
+        return cached[2]
 
     def update(self, x: np.ndarray, intact=None, needed=None, rows=None, collective=None
                ) -> tuple[np.ndarray, np.ndarray]:
@@ -300,7 +312,7 @@ REACH_MARGIN = 1e-12
 
 
 def within_reach(energy_density, failed, indptr, indices, critical_energy_density,
-                 rows=None) -> np.ndarray:
+                 rows=None, listing_others=None) -> np.ndarray:
     """Indices (np.intc, sorted) of the intact points whose G of eq. (3) can reach G_c: those with
     an intact point of ``W >= critical_energy_density`` (``G_c / (C eps)``, with a relative
     margin of ``REACH_MARGIN`` below it for the rounding of the sums) in their epsilon-ball.
@@ -312,28 +324,42 @@ def within_reach(energy_density, failed, indptr, indices, critical_energy_densit
     epsilon of each, and more). ``rows`` (M,) bool, optional: the list holds the rows of these
     points only (``EpsilonNeighbours.update``), and the points within reach among them are
     returned: the hot ones and those with a hot point in their own row (the same set, by the
-    symmetry of the balls).
+    symmetry of the balls): the rows of the hot points among them, and the rows that list a hot
+    point outside them (a ghost), which are among the rows ``listing_others`` ((M,) np.intc,
+    :meth:`EpsilonNeighbours.rows_listing_others`; found here where not given).
     """
     hot_mask = ~failed & (energy_density >= critical_energy_density * (1.0 - REACH_MARGIN))
-    if rows is not None:
-        # the rows that list a hot point (fortran/erosion.f90, one pass over the rows' entries)
-        holding = np.zeros(len(failed), dtype=np.intc)
-        if len(indices):
-            _kernels.rows_listing_flagged(indptr, indices, hot_mask.astype(np.intc),
-                                          rows.astype(np.intc), holding)
-        near = hot_mask | holding.astype(bool)
-        return np.flatnonzero(near & rows & ~failed).astype(np.intc)
-    hot = np.flatnonzero(hot_mask).astype(np.intc)
+    near = np.zeros(len(failed), dtype=bool)
+    if rows is None:
+        _mark_rows(near, np.flatnonzero(hot_mask), indptr, indices)
+        return np.flatnonzero(near & ~failed).astype(np.intc)
+    _mark_rows(near, np.flatnonzero(hot_mask & rows), indptr, indices)
+    hot_others = hot_mask & ~rows
+    if hot_others.any() and len(indices):
+        if listing_others is None:
+            listing_others = _rows_listing(indptr, indices, ~rows, rows.astype(np.intc))
+        near |= _rows_listing(indptr, indices, hot_others, listing_others).astype(bool)
+    return np.flatnonzero(near & rows & ~failed).astype(np.intc)
+
+
+def _mark_rows(near: np.ndarray, hot: np.ndarray, indptr, indices) -> None:
+    """``near`` set at the points ``hot`` and at every entry of their rows."""
     if not len(hot):
-        return hot
+        return
     start, stop = indptr[hot], indptr[hot + 1]
     length = stop - start
     offsets = np.repeat(start - np.cumsum(length) + length, length) + np.arange(length.sum())
-    near = np.zeros(len(failed), dtype=bool)
     near[hot] = True
     near[indices[offsets]] = True
-    near &= ~failed
-    return np.flatnonzero(near).astype(np.intc)
+
+
+def _rows_listing(indptr, indices, flagged: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """(M,) np.intc: 1 at the rows among ``rows`` (np.intc 0/1) that list a ``flagged`` (bool)
+    point (fortran/erosion.f90, one pass over those rows' entries)."""
+    holding = np.zeros(len(flagged), dtype=np.intc)
+    if len(indices):
+        _kernels.rows_listing_flagged(indptr, indices, flagged.astype(np.intc), rows, holding)
+    return holding
 
 
 class Eigenerosion:
@@ -381,7 +407,8 @@ class Eigenerosion:
         if only_within_reach and nb.checked_list is not None and len(nb.indptr) == len(mass) + 1:
             # the candidates of the hot points in the present list: where its rows are complete
             # (the bound below), they hold every point within reach, and are all that is needed
-            points = within_reach(energy_density, failed, nb.indptr, nb.indices, level, owned)
+            points = within_reach(energy_density, failed, nb.indptr, nb.indices, level, owned,
+                                  None if owned is None else nb.rows_listing_others(owned))
             needed = np.zeros(len(mass), dtype=bool)
             needed[points] = True
         old = nb.indices
@@ -393,7 +420,8 @@ class Eigenerosion:
             nb.checked_list = indices
         if only_within_reach:
             if points is None or indices is not old:  # no list before, or a new one
-                points = within_reach(energy_density, failed, indptr, indices, level, owned)
+                points = within_reach(energy_density, failed, indptr, indices, level, owned,
+                                      None if owned is None else nb.rows_listing_others(owned))
             self.last_evaluated = np.zeros(len(mass), dtype=bool)
             self.last_evaluated[points] = True
         else:

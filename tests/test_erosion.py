@@ -485,6 +485,14 @@ def test_the_ranks_owned_rows_fail_the_points_of_one_process(seed, hot_radius, f
                 assert np.array_equal(row, full if owned[p] else [])
             mine = within_reach(mp.energy_density, failed, indptr, indices, w_star, owned)
             assert np.array_equal(mine, reach[owned[reach]])
+            # the rows that list another rank's point, kept with the list and the rows
+            others = rank_crit.neighbours.rows_listing_others(owned)
+            assert others is rank_crit.neighbours.rows_listing_others(owned)
+            twin = [owned[p] and bool(np.any(~owned[indices[indptr[p]:indptr[p + 1]]]))
+                    for p in range(m)]
+            assert np.array_equal(others.astype(bool), twin)
+            assert np.array_equal(within_reach(mp.energy_density, failed, indptr, indices,
+                                               w_star, owned, others), mine)
             evaluated = rank_crit.last_evaluated
             assert np.array_equal(rank_crit.last_energy_release_rate[evaluated],
                                   g_whole[evaluated])
