@@ -71,8 +71,9 @@ def _table(path: Path) -> dict[str, np.ndarray]:
             for k, name in enumerate(rows[0]) if name not in ("fragment",)}
 
 
-def _assert_same_run(a: Path, b: Path) -> None:
-    for name in ("velocity.csv", "erosion.csv", "energies.csv", "fragments.csv"):
+def _assert_same_run(a: Path, b: Path,
+                     names=("velocity.csv", "erosion.csv", "energies.csv", "fragments.csv")):
+    for name in names:
         ta, tb = _table(a / name), _table(b / name)
         assert ta.keys() == tb.keys()
         for column in ta:
@@ -148,6 +149,17 @@ def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
     np.testing.assert_allclose(velocity, velocity1, rtol=RTOL, atol=RTOL * np.abs(velocity1).max())
 
 
+def _on_one_and_two_ranks(tmp_path: Path, tables, case: str, *args) -> tuple[dict, dict]:
+    """``pyotm run CASE --resolution tiny ARGS`` on 1 and on 2 ranks (in tmp_path/r1, r2): the
+    ``tables`` of the two to RTOL, row for row; their summaries."""
+    for ranks in (1, 2):
+        done = _run(ranks, "run", case, "--resolution", "tiny", *args, "--quiet",
+                    "--out", str(tmp_path / f"r{ranks}"))
+        assert done.returncode == 0, done.stderr
+    _assert_same_run(tmp_path / "r1", tmp_path / "r2", tables)
+    return tuple(json.loads((tmp_path / f"r{r}" / "summary.json").read_text()) for r in (1, 2))
+
+
 @needs_mpi
 def test_the_taylor_bar_on_two_ranks_is_one_rank_s(tmp_path):
     """The Taylor bar (the averaged nodal pressure of Bonet & Burton: nodal volumes lumped from
@@ -155,20 +167,9 @@ def test_the_taylor_bar_on_two_ranks_is_one_rank_s(tmp_path):
     one rank to RTOL, the steps equal. With each rank's volumes alone (the pressure averaged at
     the nodes its points reach from its own points only) the tables were 4e-7 off at 5 us, and
     to 80 us the bar took 13,865 steps against 13,818, its final length 0.19 % off."""
-    runs = {}
-    for ranks in (1, 2):
-        runs[ranks] = tmp_path / f"r{ranks}"
-        done = _run(ranks, "run", "taylor", "--resolution", "tiny", "--t-end", "5", "--quiet",
-                    "--out", str(runs[ranks]))
-        assert done.returncode == 0, done.stderr
-    for name in ("shape.csv", "wall_force.csv", "energies.csv"):
-        ta, tb = _table(runs[1] / name), _table(runs[2] / name)
-        assert ta.keys() == tb.keys() and len(ta["t_s"]) == len(tb["t_s"]) > 100, name
-        for column in ta:
-            scale = np.max(np.abs(ta[column]), initial=0.0)
-            np.testing.assert_allclose(tb[column], ta[column], rtol=RTOL, atol=RTOL * scale,
-                                       err_msg=f"{name}: {column}")
-    one, two = (json.loads((runs[r] / "summary.json").read_text()) for r in (1, 2))
+    one, two = _on_one_and_two_ranks(tmp_path, ("shape.csv", "wall_force.csv", "energies.csv"),
+                                     "taylor", "--t-end", "5")
+    assert len(_table(tmp_path / "r1" / "shape.csv")["t_s"]) > 100
     assert one["n_steps"] == two["n_steps"] and two["mpi_ranks"] == 2
     for key in ("final_length_mm", "impact_face_radius_mm", "max_plastic_strain"):
         np.testing.assert_allclose(two[key], one[key], rtol=RTOL, err_msg=key)
@@ -178,20 +179,8 @@ def test_the_taylor_bar_on_two_ranks_is_one_rank_s(tmp_path):
 def test_kalthoffs_plate_on_two_ranks_is_one_rank_s(tmp_path):
     """Kalthoff's plate to 40 us (its crack starts at about 22 us) on 2 ranks: the crack path,
     erosion and energy tables of one rank to RTOL, the same points failed at the same steps."""
-    runs = {}
-    for ranks in (1, 2):
-        runs[ranks] = tmp_path / f"r{ranks}"
-        done = _run(ranks, "run", "kalthoff", "--resolution", "tiny", "--t-end", "40", "--quiet",
-                    "--out", str(runs[ranks]))
-        assert done.returncode == 0, done.stderr
-    for name in ("crack.csv", "erosion.csv", "energies.csv"):
-        ta, tb = _table(runs[1] / name), _table(runs[2] / name)
-        assert ta.keys() == tb.keys() and len(ta["t_s"]) == len(tb["t_s"]), name
-        for column in ta:
-            scale = np.max(np.abs(ta[column]), initial=0.0)
-            np.testing.assert_allclose(tb[column], ta[column], rtol=RTOL, atol=RTOL * scale,
-                                       err_msg=f"{name}: {column}")
-    one, two = (json.loads((runs[r] / "summary.json").read_text()) for r in (1, 2))
+    one, two = _on_one_and_two_ranks(tmp_path, ("crack.csv", "erosion.csv", "energies.csv"),
+                                     "kalthoff", "--t-end", "40")
     assert one["n_steps"] == two["n_steps"] and one["n_crack_points"] == two["n_crack_points"] > 0
     np.testing.assert_allclose(two["crack_initiation_time_us"], one["crack_initiation_time_us"],
                                rtol=RTOL)
