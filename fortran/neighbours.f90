@@ -341,12 +341,12 @@ subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active
   real(8) :: mean(3), ut(3), u(3), far2, g, b, s
 
   exceeded(1) = 0
-  !$omp parallel do schedule(static)
+  ! The boxes are set, then filled, by the thread of the serial pass below: set by several
+  ! threads, their cache lines would move between the cores for it.
   do c = 1, ncell
     lo(:, c) = huge(1.0d0)
     hi(:, c) = -huge(1.0d0)
   end do
-  !$omp end parallel do
   ! One serial pass over the targets: their displacements' sum (in target order) and the boxes
   ! of their cells. The largest distance from the mean is a max, the same in any order: parallel.
   mean = 0.0d0
