@@ -150,7 +150,7 @@ class EpsilonNeighbours:
         (:func:`within_reach`); found once a list and ``rows``."""
         cached = self._listing_others
         if cached is None or cached[0] is not self.indices or cached[1] is not rows:
-            others = _rows_listing(self.indptr, self.indices, ~rows, rows.astype(np.intc))
+            others = _rows_listing_others(self.indptr, self.indices, rows)
             self._listing_others = cached = (self.indices, rows, others)
         return cached[2]
 
@@ -337,7 +337,7 @@ def within_reach(energy_density, failed, indptr, indices, critical_energy_densit
     hot_others = hot_mask & ~rows
     if hot_others.any() and len(indices):
         if listing_others is None:
-            listing_others = _rows_listing(indptr, indices, ~rows, rows.astype(np.intc))
+            listing_others = _rows_listing_others(indptr, indices, rows)
         near |= _rows_listing(indptr, indices, hot_others, listing_others).astype(bool)
     return np.flatnonzero(near & rows & ~failed).astype(np.intc)
 
@@ -351,6 +351,11 @@ def _mark_rows(near: np.ndarray, hot: np.ndarray, indptr, indices) -> None:
     offsets = np.repeat(start - np.cumsum(length) + length, length) + np.arange(length.sum())
     near[hot] = True
     near[indices[offsets]] = True
+
+
+def _rows_listing_others(indptr, indices, rows: np.ndarray) -> np.ndarray:
+    """(M,) np.intc: 1 at the rows among ``rows`` (bool) that list a point outside them."""
+    return _rows_listing(indptr, indices, ~rows, rows.astype(np.intc))
 
 
 def _rows_listing(indptr, indices, flagged: np.ndarray, rows: np.ndarray) -> np.ndarray:
