@@ -329,59 +329,237 @@ end subroutine displacement_bound
 ! and u = x - x0, and for each point the smaller of two upper bounds of |u_t - u(p)| over the
 ! targets now within `cell`: the global one, max_t |u_t - u_mean| + |u(p) - u_mean| (u_mean the
 ! targets' mean displacement, so that a body in flight costs nothing), and the local one of
-! displacement_bound (the same cells and boxes). Nothing per point is stored.
+! displacement_bound (the same cells and boxes). Nothing per point is stored; cells(n) is work.
+!
+! Three parallel passes, each giving the same bits at any thread count:
+! 1. over fixed chunks of `chunk` targets: each chunk's displacement sum (u_mean adds them in
+!    chunk order), every target's cell (0 for one that does not count) and how many targets
+!    fall in each of at most `nbin` runs of consecutive cells;
+! 2. each thread takes the runs of cells that hold about its share of the targets (from those
+!    counts), sets their boxes and fills them from its targets, with the largest distance from
+!    the mean: min and max, exact in any order, and every box is set and filled by one thread;
+! 3. over the points, each point's bound.
 subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active, slack, low, &
-                                cell, dims, lo, hi, exceeded)
+                                cell, dims, lo, hi, cells, exceeded)
+  use omp_lib, only: omp_get_num_threads, omp_get_thread_num
   implicit none
   integer, intent(in) :: n, m, ncell, ms, dims(3), tactive(n), active(m)
   real(8), intent(in) :: xt(3, n), xt0(3, n), x(3, m), x0(3, m), slack(ms), low(3), cell
   real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
-  integer, intent(inout) :: exceeded(1)
-  integer :: t, p, nt, count, c
-  real(8) :: mean(3), ut(3), u(3), far2, g, b, s
+  integer, intent(inout) :: cells(n), exceeded(1)
+  integer, parameter :: chunk = 4096, nbin = 4096
+  integer :: t, p, nt, count, c, nchunk, ch, width, nbins, b, me, nthread, first, last, here
+  integer :: owner, needed
+  integer, allocatable :: chunk_count(:), hist(:)
+  integer(8) :: before
+  real(8), allocatable :: chunk_sum(:, :)
+  real(8) :: mean(3), ut(3), u(3), part(3), far2, g, bound, s
 
   exceeded(1) = 0
-  ! The boxes are set, then filled, by the thread of the serial pass below: set by several
-  ! threads, their cache lines would move between the cores for it.
-  do c = 1, ncell
+  nchunk = (n + chunk - 1) / chunk
+  width = (ncell + nbin - 1) / nbin  ! cells per run
+  nbins = (ncell + width - 1) / width
+  allocate(chunk_count(nchunk), chunk_sum(3, nchunk), hist(nbins))
+  hist = 0
+  !$omp parallel do schedule(static) private(t, ut, part, here, c) reduction(+:hist)
+  do ch = 1, nchunk
+    part = 0.0d0
+    here = 0
+    do t = (ch - 1) * chunk + 1, min(n, ch * chunk)
+      if (tactive(t) == 0) then
+        cells(t) = 0
+        cycle
+      end if
+      ut = xt(:, t) - xt0(:, t)
+      part = part + ut
+      here = here + 1
+      call target_cell(dims, low, cell, xt(:, t), c)
+      cells(t) = c
+      hist((c - 1) / width + 1) = hist((c - 1) / width + 1) + 1
+    end do
+    chunk_sum(:, ch) = part
+    chunk_count(ch) = here
+  end do
+  !$omp end parallel do
+  nt = sum(chunk_count)
+  if (nt == 0) return
+  mean = 0.0d0
+  do ch = 1, nchunk
+    mean = mean + chunk_sum(:, ch)
+  end do
+  mean = mean / nt
+  far2 = 0.0d0
+  !$omp parallel private(me, nthread, first, last, before, b, owner, t, c, ut) &
+  !$omp reduction(max:far2)
+  nthread = omp_get_num_threads()
+  me = omp_get_thread_num()
+  ! the runs whose first target (in run order) falls in this thread's share: consecutive runs,
+  ! and every run belongs to one thread
+  first = ncell + 1
+  last = 0
+  before = 0
+  do b = 1, nbins
+    owner = int(min(int(nthread - 1, 8), before * nthread / nt))
+    if (owner == me) then
+      first = min(first, (b - 1) * width + 1)
+      last = max(last, min(ncell, b * width))
+    end if
+    before = before + hist(b)
+  end do
+  do c = first, last
     lo(:, c) = huge(1.0d0)
     hi(:, c) = -huge(1.0d0)
   end do
-  ! One serial pass over the targets: their displacements' sum (in target order) and the boxes
-  ! of their cells. The largest distance from the mean is a max, the same in any order: parallel.
-  mean = 0.0d0
-  nt = 0
   do t = 1, n
-    if (tactive(t) == 0) cycle
+    c = cells(t)
+    if (c < first .or. c > last) cycle  ! not counted (0), or another thread's
     ut = xt(:, t) - xt0(:, t)
-    mean = mean + ut
-    nt = nt + 1
-    call box_add(ncell, dims, low, cell, xt(:, t), ut, lo, hi)
-  end do
-  if (nt == 0) return
-  mean = mean / nt
-  far2 = 0.0d0
-  !$omp parallel do schedule(static) private(ut) reduction(max:far2)
-  do t = 1, n
-    if (tactive(t) == 0) cycle
-    ut = xt(:, t) - xt0(:, t)
+    lo(:, c) = min(lo(:, c), ut)
+    hi(:, c) = max(hi(:, c), ut)
     far2 = max(far2, sum((ut - mean)**2))
   end do
-  !$omp end parallel do
+  !$omp end parallel
   g = sqrt(far2)
   count = 0
-  !$omp parallel do schedule(dynamic, 512) private(u, b, s) reduction(+:count)
+  !$omp parallel do schedule(static) private(u) reduction(+:count)
   do p = 1, m
     if (active(p) == 0) cycle
-    s = slack(min(p, ms))
     u = x(:, p) - x0(:, p)
-    if (g + sqrt(sum((u - mean)**2)) <= s) cycle
-    call box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, b)
-    if (b > s) count = count + 1
+    if (g + sqrt(sum((u - mean)**2)) > slack(min(p, ms))) count = count + 1
   end do
   !$omp end parallel do
+  if (count == 0) return
+  needed = count
+  count = 0
+  if (3 * int(needed, 8) > int(ncell, 8)) then
+    ! many points past the global bound for the cells: each cell's box is widened once to its
+    ! 3 x 3 x 3 cells', and a point then reads one box, not 27 (the same bound, bit for bit:
+    ! see merge_neighbour_boxes); measured at `paper`, benchmarks/RESULTS.md
+    call merge_neighbour_boxes(ncell, dims, lo, hi)
+    !$omp parallel do schedule(dynamic, 512) private(u, bound, s) reduction(+:count)
+    do p = 1, m
+      if (active(p) == 0) cycle
+      s = slack(min(p, ms))
+      u = x(:, p) - x0(:, p)
+      if (g + sqrt(sum((u - mean)**2)) <= s) cycle
+      call merged_box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, bound)
+      if (bound > s) count = count + 1
+    end do
+    !$omp end parallel do
+  else
+    !$omp parallel do schedule(dynamic, 512) private(u, bound, s) reduction(+:count)
+    do p = 1, m
+      if (active(p) == 0) cycle
+      s = slack(min(p, ms))
+      u = x(:, p) - x0(:, p)
+      if (g + sqrt(sum((u - mean)**2)) <= s) cycle
+      call box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, bound)
+      if (bound > s) count = count + 1
+    end do
+    !$omp end parallel do
+  end if
   exceeded(1) = count
 end subroutine displacement_exceeds
+
+! Widens, in place, the box of every cell of the grid (see displacement_bound) to the union of
+! the boxes of its 3 x 3 x 3 cells (clipped to the grid; an empty box has lo > hi), one axis
+! at a time, each in parallel. The bound of box_bound over the 27 boxes is then that of the
+! one widened box, bit for bit: for lo <= hi, max(|u - lo|, |hi - u|) is max(u - lo, hi - u),
+! largest at the smallest lo and the largest hi, and rounding keeps that order.
+subroutine merge_neighbour_boxes(ncell, dims, lo, hi)
+  implicit none
+  integer, intent(in) :: ncell, dims(3)
+  real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
+  integer :: i, j, l, q
+  real(8) :: prev_lo(3), prev_hi(3), cur_lo(3), cur_hi(3)
+  !$omp parallel do collapse(2) schedule(static) private(i, q, prev_lo, prev_hi, cur_lo, cur_hi)
+  do l = 0, dims(3) - 1
+    do j = 0, dims(2) - 1
+      q = 1 + dims(1) * (j + dims(2) * l)
+      prev_lo = huge(1.0d0)
+      prev_hi = -huge(1.0d0)
+      do i = 0, dims(1) - 1
+        cur_lo = lo(:, q + i)
+        cur_hi = hi(:, q + i)
+        lo(:, q + i) = min(prev_lo, cur_lo)
+        hi(:, q + i) = max(prev_hi, cur_hi)
+        if (i < dims(1) - 1) then
+          lo(:, q + i) = min(lo(:, q + i), lo(:, q + i + 1))
+          hi(:, q + i) = max(hi(:, q + i), hi(:, q + i + 1))
+        end if
+        prev_lo = cur_lo
+        prev_hi = cur_hi
+      end do
+    end do
+  end do
+  !$omp end parallel do
+  !$omp parallel do schedule(static)
+  do l = 0, dims(3) - 1
+    call merge_rows(ncell, lo, hi, dims(1), dims(2), dims(1), 1 + dims(1) * dims(2) * l)
+  end do
+  !$omp end parallel do
+  !$omp parallel do schedule(static)
+  do j = 0, dims(2) - 1
+    call merge_rows(ncell, lo, hi, dims(1), dims(3), dims(1) * dims(2), 1 + dims(1) * j)
+  end do
+  !$omp end parallel do
+end subroutine merge_neighbour_boxes
+
+! The boxes of `nrows` rows of `width` consecutive cells, row r starting at cell
+! first + r * stride (r = 0, 1, ...), each widened in place to the union of its row's and the
+! rows before and after it (see merge_neighbour_boxes).
+subroutine merge_rows(ncell, lo, hi, width, nrows, stride, first)
+  implicit none
+  integer, intent(in) :: ncell, width, nrows, stride, first
+  real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
+  real(8) :: prev_lo(3, width), prev_hi(3, width), cur_lo(3, width), cur_hi(3, width)
+  integer :: r, q
+  prev_lo = huge(1.0d0)
+  prev_hi = -huge(1.0d0)
+  do r = 0, nrows - 1
+    q = first + r * stride
+    cur_lo = lo(:, q:q + width - 1)
+    cur_hi = hi(:, q:q + width - 1)
+    lo(:, q:q + width - 1) = min(prev_lo, cur_lo)
+    hi(:, q:q + width - 1) = max(prev_hi, cur_hi)
+    if (r < nrows - 1) then
+      lo(:, q:q + width - 1) = min(lo(:, q:q + width - 1), lo(:, q + stride:q + stride + width - 1))
+      hi(:, q:q + width - 1) = max(hi(:, q:q + width - 1), hi(:, q + stride:q + stride + width - 1))
+    end if
+    prev_lo = cur_lo
+    prev_hi = cur_hi
+  end do
+end subroutine merge_rows
+
+! b = the distance from u to the farthest corner of the widened box (merge_neighbour_boxes) of
+! the cell of x (clipped to the grid), 0 if it is empty: box_bound's value.
+subroutine merged_box_bound(ncell, dims, low, cell, lo, hi, x, u, b)
+  implicit none
+  integer, intent(in) :: ncell, dims(3)
+  real(8), intent(in) :: low(3), cell, lo(3, ncell), hi(3, ncell), x(3), u(3)
+  real(8), intent(out) :: b
+  integer :: k(3), q
+  real(8) :: far(3)
+  k = floor(max(-1.0d0, min(dble(dims), (x - low) / cell))) + 1
+  k = max(0, min(dims - 1, k))
+  q = 1 + k(1) + dims(1) * (k(2) + dims(2) * k(3))
+  b = 0.0d0
+  if (lo(1, q) > hi(1, q)) return
+  far = max(0.0d0, abs(u - lo(:, q)), abs(hi(:, q) - u))
+  b = sqrt(far(1) * far(1) + far(2) * far(2) + far(3) * far(3))
+end subroutine merged_box_bound
+
+! c = the cell (1-based, into the boxes) of a target at xt (see displacement_bound).
+subroutine target_cell(dims, low, cell, xt, c)
+  implicit none
+  integer, intent(in) :: dims(3)
+  real(8), intent(in) :: low(3), cell, xt(3)
+  integer, intent(out) :: c
+  integer :: k(3)
+  k = int(floor((xt - low) / cell)) + 1
+  k = max(1, min(dims - 2, k))
+  c = 1 + k(1) + dims(1) * (k(2) + dims(2) * k(3))
+end subroutine target_cell
 
 ! Adds displacement ut of a target at xt to the box [lo, hi] of its cell (see displacement_bound).
 subroutine box_add(ncell, dims, low, cell, xt, ut, lo, hi)
@@ -389,10 +567,8 @@ subroutine box_add(ncell, dims, low, cell, xt, ut, lo, hi)
   integer, intent(in) :: ncell, dims(3)
   real(8), intent(in) :: low(3), cell, xt(3), ut(3)
   real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
-  integer :: k(3), c
-  k = int(floor((xt - low) / cell)) + 1
-  k = max(1, min(dims - 2, k))
-  c = 1 + k(1) + dims(1) * (k(2) + dims(2) * k(3))
+  integer :: c
+  call target_cell(dims, low, cell, xt, c)
   lo(:, c) = min(lo(:, c), ut)
   hi(:, c) = max(hi(:, c), ut)
 end subroutine box_add

@@ -190,6 +190,7 @@ class BoxWork:
 
     def __init__(self):
         self.lo = self.hi = np.empty((0, 3))
+        self._cells = np.empty(0, dtype=np.intc)
 
     def boxes(self, ncell: int) -> tuple[np.ndarray, np.ndarray]:
         """C-contiguous (ncell, 3) views of the two work arrays."""
@@ -197,6 +198,13 @@ class BoxWork:
             self.lo = self.hi = None  # the old pair goes before the new one is made
             self.lo, self.hi = np.empty((ncell, 3)), np.empty((ncell, 3))
         return self.lo[:ncell], self.hi[:ncell]
+
+    def cells(self, n: int) -> np.ndarray:
+        """(n,) np.intc: the cell of each of n targets (work of the kernel)."""
+        if len(self._cells) < n:
+            self._cells = None
+            self._cells = np.empty(n, dtype=np.intc)
+        return self._cells[:n]
 
 
 def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: float, slack,
@@ -219,9 +227,10 @@ def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: 
     low, cell, dims, lo, hi = _bound_grid(low, high, reach, n, work)
     slack = np.ascontiguousarray(np.atleast_1d(np.asarray(slack, dtype=np.float64)))
     exceeded = np.zeros(1, dtype=np.intc)
+    cells = np.empty(n, dtype=np.intc) if work is None else work.cells(n)
     _kernels.displacement_exceeds(x_targets.T, x_targets_reference.T, targets, x.T,
                                   x_reference.T, points, slack, low, cell, dims, lo.T, hi.T,
-                                  exceeded)
+                                  cells, exceeded)
     return int(exceeded[0])
 
 

@@ -258,3 +258,31 @@ def test_transposed_lists_are_consistent():
 def test_negative_skin_is_rejected():
     with pytest.raises(ValueError, match="skin"):
         NodalNeighbourhoods(skin=-0.1)
+
+
+@pytest.mark.parametrize("reach", [0.01, 0.15])
+def test_displacement_exceeds_on_many_targets_and_points(reach, no_array_copies):
+    """Many targets (several of the kernel's chunks) and points, with the grid finer than the
+    points (each point reads 27 boxes) and coarser (each cell's box is widened to its 27 cells'
+    first, and a point reads one): the count equals the twin's at 1, 2 and 3 threads, with
+    slacks within 2 % of each point's local bound, so that a wrong box changes it."""
+    rng = np.random.default_rng(7)
+    n, m = 9000, 3000
+    x_targets = rng.random((n, 3)) * [1.0, 1.0, 0.1]
+    x = rng.random((m, 3)) * [1.1, 1.1, 0.15] - 0.05
+    u_targets = rng.normal(scale=0.02, size=(n, 3)) + x_targets @ rng.normal(size=(3, 3)) * 0.1
+    xt0 = x_targets - u_targets
+    x0 = x - rng.normal(scale=0.02, size=(m, 3))
+    targets = rng.random(n) < 0.9
+    points = np.arange(m) % 3 == 0  # <= 1,000 points past the global bound: the grids have
+    ut, up = x_targets - xt0, x - x0  # 3,645 cells at reach 0.01 (27 boxes), 243 at 0.15 (one)
+    local = displacement_bound_twin(x_targets[targets], ut[targets], x, up, reach)
+    slack = local * rng.uniform(0.98, 1.02, m)
+    mean = ut[targets].mean(axis=0)
+    glob = np.linalg.norm(ut[targets] - mean, axis=1).max() + np.linalg.norm(up - mean, axis=1)
+    expected = int(np.sum(points & (np.minimum(glob, local) > slack)))
+    assert np.mean(glob > 1.05 * local) > 0.5 and 0.1 * m < expected < 0.25 * m
+    for threads in (1, 2, 3):
+        with using_threads(threads), no_array_copies():
+            assert displacement_exceeds(x_targets, xt0, x, x0, reach, slack, targets, points,
+                                        work=BoxWork()) == expected
