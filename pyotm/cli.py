@@ -200,6 +200,21 @@ def main(argv=None) -> int:
             signal.signal(number, handler)
 
 
+def _abort_ranks(rank: int, error: Exception) -> None:
+    """An error that no rank expects (a defect) on one rank of a distributed run: it says so
+    in one line, then its traceback, and MPI_Abort ends every rank (the others may wait for it
+    in a collective, and would wait for ever)."""
+    import traceback
+
+    from mpi4py import MPI
+
+    print(f"pyotm: internal error on MPI rank {rank}: {type(error).__name__}: "
+          f"{_one_line(error)}; ending every rank", file=sys.stderr)
+    traceback.print_exception(error, file=sys.stderr)
+    sys.stderr.flush()
+    MPI.COMM_WORLD.Abort(1)
+
+
 def _in_main_thread() -> bool:
     import threading
 
@@ -279,6 +294,10 @@ def _main(args) -> int:
         if speak:
             print(f"pyotm: interrupted; the last checkpoint is kept{resume}", file=sys.stderr)
         return 130
+    except Exception as error:
+        if size == 1:
+            raise
+        _abort_ranks(rank, error)
     if not speak:  # rank 0 reports the run
         return 0
     if summary.get("resumed") == "already finished":

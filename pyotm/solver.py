@@ -741,6 +741,10 @@ class Simulation:
         """``sum_a N_a(x_p) |v_a|^2`` at the points ``rows`` (np.intc) with the functions of
         ``shape`` (zero where there are none), ``fortran/csr.f90`` (one OpenMP loop)."""
         lumped = np.zeros(len(rows))
+        if shape is not None and len(rows) and not 0 <= rows.min() <= rows.max() < len(shape.indptr) - 1:
+            # the kernel would read past the rows (the functions of other points)
+            raise RuntimeError(f"lumped speed at rows up to {rows.max()} of shape functions "
+                               f"with {len(shape.indptr) - 1} rows")
         if shape is not None and len(rows) and len(shape.indices):
             speed2 = np.sum(self.nodes.v**2, axis=1)
             _kernels.lumped_speed_squared(shape.indptr, shape.indices, shape.values, speed2,
@@ -834,6 +838,7 @@ class Simulation:
             if self.distributed:
                 raise ValueError("a checkpoint of version 1 cannot be resumed on several ranks")
             material_points.spacing0 = self.material_points.spacing0.copy()
+        self._release_rows()  # of the points before: the restored ones get their own
         self.nodes = self.problem.nodes = nodes
         self.problem.material_points = material_points
         if self.distributed:  # decomposed again, by the live points of the checkpoint

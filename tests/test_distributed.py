@@ -325,6 +325,30 @@ def test_a_rank_that_fails_ends_every_rank_without_a_hang(tmp_path, failing):
 
 
 @needs_mpi
+def test_a_defect_on_one_rank_ends_every_rank_without_a_hang(tmp_path):
+    """An exception that no code expects (a defect: here a RuntimeError) on rank 1 alone, the
+    other rank waiting in the next collective: rank 1 says so in one line, with its traceback,
+    and MPI_Abort ends both ranks with a non-zero status, at once."""
+    script = tmp_path / "defect.py"
+    script.write_text(
+        "import sys\n"
+        "from pyotm import cli, solver\n"
+        "original = solver.Simulation.erode\n"
+        "def broken(self):\n"
+        "    if self.ranks.rank == 1 and self.step_count == 20:\n"
+        "        raise RuntimeError('a defect')\n"
+        "    original(self)\n"
+        "solver.Simulation.erode = broken\n"
+        f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '8', '--quiet',\n"
+        f"                   '--out', {str(tmp_path / 'run')!r}]))\n")
+    done = _run_script(2, script, timeout=120)
+    assert done.returncode != 0
+    assert "pyotm: internal error on MPI rank 1: RuntimeError: a defect; ending every rank" \
+        in done.stderr
+    assert "Traceback" in done.stderr
+
+
+@needs_mpi
 @pytest.mark.parametrize("ranks", [2, 3])
 def test_the_ghosts_are_every_intact_point_within_reach_with_current_values(tmp_path, ranks):
     """PointHalo.exchange on R ranks, random points in a curved slab (a shell's part), a third

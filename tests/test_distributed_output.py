@@ -28,6 +28,7 @@ from vtkmodules.vtkIOXML import (vtkXMLGenericDataObjectReader, vtkXMLPUnstructu
 from test_distributed import RTOL, _assert_same_run, _run, _run_script, needs_mpi
 from thread_ranks import on_threads
 
+from pyotm import report
 from pyotm.errors import UserError
 from pyotm.output import checkpoint, rundir
 from pyotm.output.checkpoint import (MANIFEST, find_checkpoint, load_checkpoint,
@@ -118,6 +119,12 @@ def test_the_pvtu_frames_of_r_ranks_hold_the_one_rank_frames(one_rank_frames, tm
         generic.Update()
         assert generic.GetOutput().GetNumberOfPoints() > 0, file
     assert re.search(r"fragments_3d.png: the cap at t = ", (out / "report.txt").read_text())
+    # the figure rank 0 drew from the body the ranks gathered is the one drawn from the last
+    # checkpoint's pieces read whole
+    drawn = (out / "fragments_3d.png").read_bytes()
+    with rundir.RunDirectory(out, lock=False, adopt=report.OUTPUTS):
+        report._render_fragments(out, report.last_checkpoint_body(out))
+    assert (out / "fragments_3d.png").read_bytes() == drawn
 
 
 @needs_mpi
@@ -184,6 +191,23 @@ def test_pieces_resume_on_one_rank_and_a_whole_checkpoint_on_two(one_rank_run, t
     _tiny(1, one, 0.5, "--overwrite")
     assert not (one / MANIFEST).exists() and not (one / "checkpoint").exists()
     assert (one / "notes.txt").read_text() == "mine"
+
+
+@needs_mpi
+def test_a_whole_checkpoint_with_the_body_eroded_resumes_on_two_ranks(tmp_path):
+    """A one-process checkpoint at 30 us, a fifth of the mass discarded, resumed on two ranks to
+    31 us: the tables of the one-process continuation to RTOL. The live points split the body
+    unlike the construction's split, so a rank holds points past its construction's rows: the
+    restore once read the lumped speed of its failed points from the construction's shape
+    functions, past their rows (a crash, or garbage, at random)."""
+    one, two = tmp_path / "one", tmp_path / "two"
+    for out in (one, two):
+        _tiny(1, out, 30)
+    assert json.loads((one / "summary.json").read_text())["discarded_mass_fraction"] > 0.1
+    for ranks, out in ((1, one), (2, two)):
+        done = _run(ranks, "run", "--resume", str(out), "--t-end", "31", "--quiet", timeout=300)
+        assert done.returncode == 0, done.stderr
+    _assert_same_run(one, two)
 
 
 @needs_mpi
