@@ -3,7 +3,8 @@
 Reads ``velocity.csv``, ``energies.csv``, ``erosion.csv``, ``fragments.csv`` and ``summary.json``
 where present and writes ``velocity.png`` (witness velocity, eq. 14, against the measured terminal
 velocity), ``erosion.png`` (eroded and discarded mass fractions over time),
-``fragments_3d.png`` (the intact points of the last checkpoint coloured by fragment),
+``fragments_3d.png`` (the intact points at the end coloured by fragment: those a finishing run
+hands over, :class:`BodyView`, or else the last checkpoint's),
 ``fragments.png`` (disk-radius histogram against the experimental mean +- std), ``energies.png``
 (energy budget over time) and ``report.txt``.
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import matplotlib
 
@@ -30,6 +32,21 @@ from .output.series import read_csv_series  # noqa: E402
 #: the files a report writes in the run directory
 OUTPUTS = ("velocity.png", "energies.png", "erosion.png", "fragments.png", "fragments_3d.png",
            "report.txt")
+
+
+class BodyView(NamedTuple):
+    """What ``fragments_3d.png`` draws of the body, in global order: positions ``x (M, 3)``
+    [m], ``volume (M,)`` [m^3], fragment ``labels (M,)`` (-1 for failed points), ``failed``
+    and ``discarded (M,)`` bool, at ``time_s`` [s]. A run that finishes hands it to the
+    report, so that the report neither reads the last checkpoint back nor labels the
+    fragments again (a distributed run's rank 0 gathers these 38 bytes a point, not the
+    checkpoint's whole body)."""
+    x: np.ndarray
+    volume: np.ndarray
+    labels: np.ndarray
+    failed: np.ndarray
+    discarded: np.ndarray
+    time_s: float
 
 
 #: the columns the report reads from each series
@@ -86,8 +103,9 @@ def _recording(run_dir: Path):
     return rundir.RunDirectory(run_dir, lock=False, adopt=OUTPUTS)
 
 
-def make_report(run_dir) -> Path:
-    """Write the plots and ``report.txt`` of ``run_dir``; returns the path of the report."""
+def make_report(run_dir, body: BodyView | None = None) -> Path:
+    """Write the plots and ``report.txt`` of ``run_dir``; returns the path of the report.
+    ``body``: the body at the end, for ``fragments_3d.png`` (default: the last checkpoint's)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"run directory {run_dir} does not exist")
@@ -97,10 +115,10 @@ def make_report(run_dir) -> Path:
     if velocity is None and energies is None:
         raise UserError(f"{run_dir} holds no velocity.csv or energies.csv: not a pyotm run directory")
     with _recording(run_dir):
-        return _make_report(run_dir, summary, velocity, energies)
+        return _make_report(run_dir, summary, velocity, energies, body)
 
 
-def _make_report(run_dir: Path, summary: dict, velocity, energies) -> Path:
+def _make_report(run_dir: Path, summary: dict, velocity, energies, body) -> Path:
     reference = summary.get("reference") if isinstance(summary.get("reference"), dict) else {}
     fragments = _read_csv(run_dir / "fragments.csv")
     erosion = _read_csv(run_dir / "erosion.csv")
@@ -134,7 +152,7 @@ def _make_report(run_dir: Path, summary: dict, velocity, energies) -> Path:
         for n in REPORTED_MIN_POINTS:
             lines.append(_fragment_line(fragments, n))
     if erosion is not None and find_checkpoint(run_dir) is not None:  # a case with fracture
-        lines.append(_render_fragments(run_dir))
+        lines.append(_render_fragments(run_dir, body))
     for key in ("eroded_mass_fraction", "discarded_mass_fraction", "n_material_points", "n_steps",
                 "wall_time_s", "mp_steps_per_s"):
         if isinstance(summary.get(key), (int, float)) and not isinstance(summary[key], bool):
@@ -164,19 +182,29 @@ def _save(fig, path) -> None:
     plt.close(fig)
 
 
-def _render_fragments(run_dir: Path) -> str:
-    """``fragments_3d.png``: the whole cap at the last checkpoint, plan and side views with axes
-    in mm, fragments of at least two points coloured, failed points grey
-    (``pyotm.output.fragments_figure``)."""
-    from .fragments import find_fragments
-    from .output.checkpoint import load_checkpoint
+def _render_fragments(run_dir: Path, body: BodyView | None) -> str:
+    """``fragments_3d.png``: the whole cap at the end (``body``, or the last checkpoint's),
+    plan and side views with axes in mm, fragments of at least two points coloured, failed
+    points grey (``pyotm.output.fragments_figure``)."""
     from .output.fragments_figure import plot_fragments
 
-    _, mp, t, _, extra = load_checkpoint(run_dir)  # checkpoint.npz, or a distributed run's pieces
+    if body is None:
+        body = last_checkpoint_body(run_dir)
+    plot_fragments(run_dir / "fragments_3d.png", body.x, body.volume, body.labels, body.failed,
+                   body.discarded, body.time_s)
+    return (f"fragments_3d.png: the cap at t = {body.time_s * 1e6:.2f} us, fragments coloured, "
+            f"axes in mm")
+
+
+def last_checkpoint_body(run_dir: Path) -> BodyView:
+    """The :class:`BodyView` of the last checkpoint of ``run_dir`` (read whole: one file, or a
+    distributed run's pieces), its fragments labelled."""
+    from .fragments import find_fragments
+    from .output.checkpoint import load_checkpoint
+
+    _, mp, t, _, _ = load_checkpoint(run_dir)
     labels = find_fragments(mp.x, mp.volume, mp.failed).labels
-    plot_fragments(run_dir / "fragments_3d.png", mp.x, mp.volume, labels, mp.failed,
-                   mp.discarded, t)
-    return f"fragments_3d.png: the cap at t = {t * 1e6:.2f} us, fragments coloured, axes in mm"
+    return BodyView(mp.x, mp.volume, labels, mp.failed, mp.discarded, t)
 
 
 def _plot_velocity(path, velocity, reference):

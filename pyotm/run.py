@@ -42,6 +42,8 @@ from ._threads import using_threads
 from .binding import proc_bind
 from .accounting import RunAccounting
 from .distributed import Ranks, check_ranks
+from .distributed_fragments import fragment_components
+from .fragments import find_fragments
 from .solver import Simulation
 from .state import shared_initial_state
 
@@ -505,8 +507,10 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
         for observer in observers:
             if hasattr(observer, "on_every_rank_at_end"):
                 observer.on_every_rank_at_end(sim)
+    body = None  # what the report draws of the body at the end, on rank 0
     if status == "finished" and sim.distributed:  # the last frame: every rank its piece
         _write_frame(sim, case, frames, **_final_frame_fields(observers))
+        body = _body_for_report(sim, observers)
     velocity = (_point_velocity(sim) if status == "finished" and not sim.distributed
                 else None)  # one process's last frame
     sim.release_work_arrays()  # the analysis below does not need them beside its temporaries
@@ -522,7 +526,8 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
     if status == "finished" and not sim.distributed:
         _write_frame(sim, case, frames, velocity=velocity, material_points=mp,
                      **_final_frame_fields(observers))
-    summary = _summarise(sim, case, config, out, status, error, totals, entries)
+        body = _body_for_report(sim, observers)
+    summary = _summarise(sim, case, config, out, status, error, totals, entries, body)
     if status == "failed":
         raise SimulationError(error.rsplit(" (", 1)[0], step=sim.step_count, time=sim.time)
     return summary
@@ -545,6 +550,27 @@ def _progress_bar(enabled: bool, t_end: float, t_start: float):
 
 def _point_velocity(sim: Simulation) -> np.ndarray:
     return interpolate_to_points(sim.shape, sim.nodes.v)
+
+
+def _body_for_report(sim: Simulation, observers) -> report.BodyView | None:
+    """What the report draws of the body at the end of a finished run (``report.BodyView``):
+    the points' positions, volumes, failed and discarded flags and their fragments, labelled
+    by the observers for the last frame (or here, where none does), in global order on rank 0
+    (every rank calls it; None on the others)."""
+    mp = sim.material_points
+    labels = _final_frame_fields(observers).get("fragment_id")
+    if labels is None:
+        components = (fragment_components(sim.ranks, mp.x, mp.volume, mp.failed,
+                                          sim.global_ids(np.arange(len(mp))))
+                      if sim.distributed else None)
+        labels = find_fragments(mp.x, mp.volume, mp.failed, components=components,
+                                ranks=sim.ranks if sim.distributed else None).labels
+    fields = (mp.x, mp.volume, np.asarray(labels), mp.failed, mp.discarded)
+    if sim.distributed:
+        fields = tuple(sim.partition.gather_to_root(field) for field in fields)
+        if not sim.ranks.is_root:
+            return None
+    return report.BodyView(*fields, sim.time)
 
 
 def _final_frame_fields(observers) -> dict:
@@ -588,10 +614,10 @@ def _checkpoint(sim: Simulation, run_dir: Path, accounting: RunAccounting, confi
         remove_distributed_checkpoint(run_dir)
 
 
-def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
+def _summarise(sim, case, config, out, status, error, totals, entries, body=None) -> dict:
     """summary.json: the status, the entries of the case's observers (``entries[0]`` is the
     energy balance's), the case's own entries, the run's size and cost, the reference values and
-    every parameter; then the report."""
+    every parameter; then the report (``body``: :func:`_body_for_report`'s)."""
     from .cases import get_case
 
     n_points = sim.n_points
@@ -621,7 +647,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries) -> dict:
     with atomic_write(out / SUMMARY, "w") as handle:
         json.dump(_finite_or_none(summary), handle, indent=2, default=_json_default,
                   allow_nan=False)
-    report.make_report(out)
+    report.make_report(out, body)
     log.info("run %s: %s", status, get_case(config["case"]["name"]).headline_text(summary))
     return summary
 

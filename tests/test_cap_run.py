@@ -352,6 +352,34 @@ def test_report_regenerates_plots_of_a_finished_or_partial_run(tiny_run, tmp_pat
     assert cli.main(["report", str(tmp_path / "nowhere")]) == 2
 
 
+def test_the_report_draws_the_body_the_finished_run_hands_it(tmp_path, monkeypatch):
+    """A finished run hands the report the body at its end (``report.BodyView``): the last
+    checkpoint's positions, volumes, flags and fragment labels, bit for bit, at its time, so
+    that the report reads no checkpoint back (reading one fails here)."""
+    handed = []
+    make_report = report.make_report
+
+    def recorded(run_dir, body=None):
+        handed.append(body)
+        return make_report(run_dir, body)
+
+    def no_checkpoint(run_dir):
+        raise AssertionError("the report read the checkpoint back")
+
+    monkeypatch.setattr(report, "make_report", recorded)
+    monkeypatch.setattr(report, "last_checkpoint_body", no_checkpoint)
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--out", str(out), "--t-end", "8"]) == 0
+    monkeypatch.undo()
+    assert len(handed) == 1 and handed[0] is not None
+    body, saved = handed[0], report.last_checkpoint_body(out)
+    assert body.time_s == saved.time_s == json.loads((out / "summary.json").read_text())["t_end_s"]
+    for name in ("x", "volume", "labels", "failed", "discarded"):
+        np.testing.assert_array_equal(getattr(body, name), getattr(saved, name), err_msg=name)
+    assert np.any(body.failed) and body.labels.max() > 0
+    assert "fragments_3d.png: the cap at t = 8.02 us" in (out / "report.txt").read_text()
+
+
 @pytest.mark.parametrize("resolution", ["tiny", "default", "fine", "paper"])
 def test_every_resolution_has_the_one_c_of_the_calibrated_drive(resolution):
     """One drive constant for every resolution: what differs between them is a result."""
