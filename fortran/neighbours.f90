@@ -338,7 +338,8 @@ end subroutine displacement_bound
 ! 2. each thread takes the runs of cells that hold about its share of the targets (from those
 !    counts), sets their boxes and fills them from its targets, with the largest distance from
 !    the mean: min and max, exact in any order, and every box is set and filled by one thread;
-! 3. over the points, each point's bound.
+! 3. over the points: how many are past the global bound; then, with the cells' boxes widened
+!    where they are many (merge_neighbour_boxes), each one's local bound.
 subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active, slack, low, &
                                 cell, dims, lo, hi, cells, exceeded)
   use omp_lib, only: omp_get_num_threads, omp_get_thread_num
@@ -349,7 +350,8 @@ subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active
   integer, intent(inout) :: cells(n), exceeded(1)
   integer, parameter :: chunk = 4096, nbin = 4096
   integer :: t, p, nt, count, c, nchunk, ch, width, nbins, b, me, nthread, first, last, here
-  integer :: owner, needed
+  integer :: owner
+  logical :: widened
   integer, allocatable :: chunk_count(:), hist(:)
   integer(8) :: before
   real(8), allocatable :: chunk_sum(:, :)
@@ -429,35 +431,26 @@ subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active
   end do
   !$omp end parallel do
   if (count == 0) return
-  needed = count
+  ! many points past the global bound for the cells: each cell's box is widened once to its
+  ! 3 x 3 x 3 cells', and a point then reads one box, not 27 (the same bound, bit for bit: see
+  ! merge_neighbour_boxes); the widening costs a few passes over the cells
+  widened = 3 * int(count, 8) > int(ncell, 8)
+  if (widened) call merge_neighbour_boxes(ncell, dims, lo, hi)
   count = 0
-  if (3 * int(needed, 8) > int(ncell, 8)) then
-    ! many points past the global bound for the cells: each cell's box is widened once to its
-    ! 3 x 3 x 3 cells', and a point then reads one box, not 27 (the same bound, bit for bit:
-    ! see merge_neighbour_boxes); measured at `paper`, benchmarks/RESULTS.md
-    call merge_neighbour_boxes(ncell, dims, lo, hi)
-    !$omp parallel do schedule(dynamic, 512) private(u, bound, s) reduction(+:count)
-    do p = 1, m
-      if (active(p) == 0) cycle
-      s = slack(min(p, ms))
-      u = x(:, p) - x0(:, p)
-      if (g + sqrt(sum((u - mean)**2)) <= s) cycle
+  !$omp parallel do schedule(dynamic, 512) private(u, bound, s) reduction(+:count)
+  do p = 1, m
+    if (active(p) == 0) cycle
+    s = slack(min(p, ms))
+    u = x(:, p) - x0(:, p)
+    if (g + sqrt(sum((u - mean)**2)) <= s) cycle
+    if (widened) then
       call merged_box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, bound)
-      if (bound > s) count = count + 1
-    end do
-    !$omp end parallel do
-  else
-    !$omp parallel do schedule(dynamic, 512) private(u, bound, s) reduction(+:count)
-    do p = 1, m
-      if (active(p) == 0) cycle
-      s = slack(min(p, ms))
-      u = x(:, p) - x0(:, p)
-      if (g + sqrt(sum((u - mean)**2)) <= s) cycle
+    else
       call box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, bound)
-      if (bound > s) count = count + 1
-    end do
-    !$omp end parallel do
-  end if
+    end if
+    if (bound > s) count = count + 1
+  end do
+  !$omp end parallel do
   exceeded(1) = count
 end subroutine displacement_exceeds
 
