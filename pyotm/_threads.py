@@ -1,4 +1,4 @@
-"""Thread count of the OpenMP kernels.
+"""Thread count of the OpenMP kernels, and of the BLAS under numpy beside them.
 
 By default the kernels use ``OMP_NUM_THREADS`` (or every core when it is unset). The public entry
 points take ``threads=`` to override it for the duration of one call.
@@ -28,3 +28,22 @@ def using_threads(threads: int | None):
         yield
     finally:
         _kernels.set_num_threads(previous)
+
+
+#: threads of the BLAS under numpy while pyotm computes: its calls here are small (dot products
+#: of per-point arrays, 3 x 3 algebra), and OpenBLAS's own pool of a thread per core spins after
+#: each call beside the OpenMP kernels' threads (docs/parallel.md, "Threads")
+BLAS_THREADS = 1
+
+_controller = None  # threadpoolctl's view of the loaded libraries, made once (a scan: 0.4 ms)
+
+
+@contextmanager
+def limited_blas():
+    """The enclosed code with numpy's BLAS on ``BLAS_THREADS`` threads (threadpoolctl)."""
+    global _controller
+    if _controller is None:
+        from threadpoolctl import ThreadpoolController
+        _controller = ThreadpoolController()
+    with _controller.limit(limits=BLAS_THREADS, user_api="blas"):
+        yield

@@ -38,7 +38,7 @@ from .output.rundir import (FRAMES_DIR, RUN_LOG, RunDirectory, atomic_write, che
                             close_run_log, on_ranks, open_run_dir, output_error, setup_run_log)
 from .output.vtk import FrameWriter, material_point_fields, node_fields
 from .assembly import interpolate_to_points
-from ._threads import using_threads
+from ._threads import limited_blas, using_threads
 from .binding import proc_bind
 from .accounting import RunAccounting
 from .distributed import Ranks, check_ranks
@@ -219,19 +219,11 @@ def _simulation(case, config: dict, ranks: Ranks) -> Simulation:
     return Simulation(case.problem, threads=threads, ranks=ranks)
 
 
-#: threads of the BLAS under numpy during a run: its calls here are small (dot products of
-#: per-point arrays, 3 x 3 algebra), and OpenBLAS's own pool of a thread per core spins beside
-#: the OpenMP kernels' threads after each call (docs/parallel.md, "Threads")
-BLAS_THREADS = 1
-
-
 @contextlib.contextmanager
 def _run_threads(sim: Simulation):
     """The run's OpenMP threads for everything it does, between the steps too, and
-    ``BLAS_THREADS`` for the BLAS under numpy (threadpoolctl)."""
-    from threadpoolctl import threadpool_limits
-
-    with using_threads(sim.threads), threadpool_limits(limits=BLAS_THREADS, user_api="blas"):
+    ``_threads.BLAS_THREADS`` for the BLAS under numpy."""
+    with using_threads(sim.threads), limited_blas():
         yield
 
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _kernels, assembly, maxent
-from ._threads import using_threads
+from ._threads import limited_blas, using_threads
 from .distributed import (GlobalPoints, ListCollective, Partition, PointHalo, Ranks,
                           moved_points, owned_points)
 from .erosion import unconnected_failed
@@ -297,7 +297,7 @@ class Simulation:
             self._remake_work_arrays()
         dt = self.stable_time_step() if dt is None else float(dt)
         self._dt = dt  # the step that the warm start of the shape functions extrapolates over
-        with using_threads(self.threads):
+        with using_threads(self.threads), limited_blas():
             self.compute_nodal_mass_and_forces()      # line 1
             self.update_nodes(dt)                     # lines 2-3
             self.update_material_points()             # lines 4-5

@@ -133,7 +133,7 @@ def test_the_time_loop_runs_the_observers_of_a_case(tmp_path):
                               ("close",), ("finish", "finished")]
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["recorded_steps"] == steps
-    assert summary["blas_threads"] == [1]  # the run limits numpy's BLAS (run.BLAS_THREADS)
+    assert summary["blas_threads"] == [1]  # the run limits numpy's BLAS (_threads.BLAS_THREADS)
 
 
 def test_the_launch_is_read_from_the_launchers_variables():

@@ -205,3 +205,28 @@ def test_a_rebuild_of_the_lists_does_not_hold_the_old_ones(monkeypatch):
     nb._build(sim.nodes.x, sim.material_points.x, sim.support_radius(), sim.discarded)
     eps._build(sim.material_points.x, ~sim.material_points.failed)
     assert alive_at_build == {"nodal": False, "epsilon": False}
+
+
+def test_a_step_runs_numpys_blas_on_one_thread(monkeypatch):
+    """Simulation.step limits the BLAS under numpy to _threads.BLAS_THREADS for its phases, run
+    or scripted (OpenBLAS's pool spins beside the kernels' threads after each call), and gives
+    the limit back after the step."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from pyotm._threads import BLAS_THREADS
+
+    def blas_threads():
+        return sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+
+    sim, seen = split_bar(), []
+    erode = sim.erode
+
+    def recorded():
+        seen.append(blas_threads())
+        erode()
+
+    monkeypatch.setattr(sim, "erode", recorded)
+    with threadpool_limits(limits=2, user_api="blas"):
+        assert blas_threads() == [2]
+        sim.step()
+        assert seen == [[BLAS_THREADS]] and blas_threads() == [2]
