@@ -39,7 +39,7 @@ class BodyView(NamedTuple):
     [m], ``volume (M,)`` [m^3], fragment ``labels (M,)`` (-1 for failed points), ``failed``
     and ``discarded (M,)`` bool, at ``time_s`` [s]. A run that finishes hands it to the
     report, so that the report neither reads the last checkpoint back nor labels the
-    fragments again (a distributed run's rank 0 gathers these 38 bytes a point, not the
+    fragments again (a distributed run's rank 0 gathers these 42 bytes a point, not the
     checkpoint's whole body)."""
     x: np.ndarray
     volume: np.ndarray

@@ -548,7 +548,10 @@ def _body_for_report(sim: Simulation, observers) -> report.BodyView | None:
     """What the report draws of the body at the end of a finished run (``report.BodyView``):
     the points' positions, volumes, failed and discarded flags and their fragments, labelled
     by the observers for the last frame (or here, where none does), in global order on rank 0
-    (every rank calls it; None on the others)."""
+    (every rank calls it; None on the others, and for a case without fracture, whose report
+    draws none)."""
+    if sim.problem.erosion is None:
+        return None
     mp = sim.material_points
     labels = _final_frame_fields(observers).get("fragment_id")
     if labels is None:
