@@ -463,26 +463,11 @@ subroutine merge_neighbour_boxes(ncell, dims, lo, hi)
   implicit none
   integer, intent(in) :: ncell, dims(3)
   real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
-  integer :: i, j, l, q
-  real(8) :: prev_lo(3), prev_hi(3), cur_lo(3), cur_hi(3)
-  !$omp parallel do collapse(2) schedule(static) private(i, q, prev_lo, prev_hi, cur_lo, cur_hi)
+  integer :: j, l
+  !$omp parallel do collapse(2) schedule(static)
   do l = 0, dims(3) - 1
-    do j = 0, dims(2) - 1
-      q = 1 + dims(1) * (j + dims(2) * l)
-      prev_lo = huge(1.0d0)
-      prev_hi = -huge(1.0d0)
-      do i = 0, dims(1) - 1
-        cur_lo = lo(:, q + i)
-        cur_hi = hi(:, q + i)
-        lo(:, q + i) = min(prev_lo, cur_lo)
-        hi(:, q + i) = max(prev_hi, cur_hi)
-        if (i < dims(1) - 1) then
-          lo(:, q + i) = min(lo(:, q + i), lo(:, q + i + 1))
-          hi(:, q + i) = max(hi(:, q + i), hi(:, q + i + 1))
-        end if
-        prev_lo = cur_lo
-        prev_hi = cur_hi
-      end do
+    do j = 0, dims(2) - 1  ! along x: rows of one cell
+      call merge_rows(ncell, lo, hi, 1, dims(1), 1, 1 + dims(1) * (j + dims(2) * l))
     end do
   end do
   !$omp end parallel do

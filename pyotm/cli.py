@@ -200,19 +200,20 @@ def main(argv=None) -> int:
             signal.signal(number, handler)
 
 
-def _abort_ranks(rank: int, error: Exception) -> None:
+def _abort_ranks(ranks, rank: int, error: Exception) -> None:
     """An error that no rank expects (a defect) on one rank of a distributed run: it says so
     in one line, then its traceback, and MPI_Abort ends every rank (the others may wait for it
-    in a collective, and would wait for ever)."""
+    in a collective, and would wait for ever). ``ranks``: the run's, or None before it has
+    them."""
     import traceback
 
-    from mpi4py import MPI
+    from .distributed import Ranks
 
     print(f"pyotm: internal error on MPI rank {rank}: {type(error).__name__}: "
           f"{_one_line(error)}; ending every rank", file=sys.stderr)
     traceback.print_exception(error, file=sys.stderr)
     sys.stderr.flush()
-    MPI.COMM_WORLD.Abort(1)
+    (ranks or Ranks.of_launch()).abort(1)
 
 
 def _in_main_thread() -> bool:
@@ -246,7 +247,7 @@ def _main(args) -> int:
     with pinned_if_alone(_requested_threads(args)) if args.command == "run" else nullcontext():
         from .run import Interrupted
 
-    out = None
+    out = ranks = None
     size, rank = launched_ranks()  # under mpiexec only rank 0 speaks; every rank exits alike
     speak = rank == 0
     try:
@@ -254,7 +255,6 @@ def _main(args) -> int:
             if speak:
                 print(list_cases(), end="")
             return 0
-        ranks = None
         if args.command == "run":
             from .distributed import Ranks
             ranks = Ranks.of_launch()
@@ -297,7 +297,7 @@ def _main(args) -> int:
     except Exception as error:
         if size == 1:
             raise
-        _abort_ranks(rank, error)
+        _abort_ranks(ranks, rank, error)
     if not speak:  # rank 0 reports the run
         return 0
     if summary.get("resumed") == "already finished":
