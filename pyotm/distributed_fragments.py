@@ -20,7 +20,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .fragments import overlap_components
+from .fragments import Fragments, find_fragments, overlap_components
 
 
 def fragment_components(ranks, positions: np.ndarray, volumes: np.ndarray, failed: np.ndarray,
@@ -83,3 +83,16 @@ def _joined(links: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     least = np.full(component.max(initial=-1) + 1, np.iinfo(np.int64).max)
     np.minimum.at(least, component, keys)
     return keys, least[component]
+
+
+def body_fragments(sim) -> Fragments:
+    """The fragments of the body of ``sim`` (a :class:`pyotm.solver.Simulation`) in its
+    current state: one process's :func:`~pyotm.fragments.find_fragments` of its points, or on
+    several ranks those of the ranks' own points labelled across the ranks
+    (:func:`fragment_components`), with the table every rank holds (every rank calls it)."""
+    mp = sim.material_points
+    if not sim.distributed:
+        return find_fragments(mp.x, mp.volume, mp.failed)
+    own = fragment_components(sim.ranks, mp.x, mp.volume, mp.failed,
+                              sim.global_ids(np.arange(len(mp))))
+    return find_fragments(mp.x, mp.volume, mp.failed, components=own, ranks=sim.ranks)

@@ -42,8 +42,7 @@ from ._threads import limited_blas, using_threads
 from .binding import proc_bind
 from .accounting import RunAccounting
 from .distributed import Ranks, check_ranks
-from .distributed_fragments import fragment_components
-from .fragments import find_fragments
+from .distributed_fragments import body_fragments
 from .solver import Simulation
 from .state import shared_initial_state
 
@@ -555,11 +554,7 @@ def _body_for_report(sim: Simulation, observers) -> report.BodyView | None:
     mp = sim.material_points
     labels = _final_frame_fields(observers).get("fragment_id")
     if labels is None:
-        components = (fragment_components(sim.ranks, mp.x, mp.volume, mp.failed,
-                                          sim.global_ids(np.arange(len(mp))))
-                      if sim.distributed else None)
-        labels = find_fragments(mp.x, mp.volume, mp.failed, components=components,
-                                ranks=sim.ranks if sim.distributed else None).labels
+        labels = body_fragments(sim).labels
     fields = (mp.x, mp.volume, np.asarray(labels), mp.failed, mp.discarded)
     if sim.distributed:
         fields = tuple(sim.partition.gather_to_root(field) for field in fields)

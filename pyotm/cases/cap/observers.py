@@ -7,7 +7,7 @@ import logging
 
 import numpy as np
 
-from ...distributed_fragments import fragment_components
+from ...distributed_fragments import body_fragments
 from ...fragments import REPORTED_MIN_POINTS, find_fragments
 from ...output.rundir import atomic_write
 from ...output.series import CsvSeries, read_csv_series
@@ -84,11 +84,7 @@ class Fragments:
         (``find_fragments(..., ranks=...)``)."""
         if not sim.distributed:
             return
-        mp = sim.material_points
-        own = fragment_components(sim.ranks, mp.x, mp.volume, mp.failed,
-                                  sim.global_ids(np.arange(len(mp))))
-        self.fragments = find_fragments(mp.x, mp.volume, mp.failed, components=own,
-                                        ranks=sim.ranks)
+        self.fragments = body_fragments(sim)
         self.final_frame_fields = {"fragment_id": self.fragments.labels}
 
     def finish(self, sim, end):
