@@ -1,0 +1,153 @@
+"""The exchanges of ghost nodes (pyotm.node_halo), on thread ranks against brute force."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pyotm.decomposition import Bisection
+from pyotm.node_halo import NodeHalo
+from thread_ranks import on_threads
+
+
+class _Ranks:
+    """One rank without MPI, as pyotm.distributed.Ranks() is."""
+
+    size, rank = 1, 0
+
+    def allgather(self, value):
+        return [value]
+
+    def alltoall(self, values):
+        return list(values)
+
+
+def _problem(seed, size, n_nodes=300, n_points=240, owner="bisection"):
+    rng = np.random.default_rng(seed)
+    x_nodes = rng.random((n_nodes, 3))
+    x_points = rng.random((n_points, 3))
+    live = rng.random(n_points) < 0.8
+    live[rng.integers(n_points)] = True
+    if owner == "bisection":
+        cut = Bisection(x_points, size, weights=np.maximum(live, 1e-3))
+        point_rank, node_rank = cut.part, cut.parts_of(x_nodes)
+    else:  # any map: the halo must not rely on the nodes lying among their owner's points
+        point_rank = rng.integers(size, size=n_points).astype(np.intc)
+        node_rank = rng.integers(size, size=n_nodes).astype(np.intc)
+    return x_nodes, x_points, live, point_rank, node_rank
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), size=st.integers(2, 4),
+       reach=st.floats(0.0, 0.4), owner=st.sampled_from(["bisection", "random"]))
+def test_forward_brings_every_node_within_reach_of_the_box_of_the_live_points(seed, size,
+                                                                               reach, owner):
+    x_nodes, x_points, live, point_rank, node_rank = _problem(seed, size, owner=owner)
+    velocity = np.random.default_rng(seed + 1).random((len(x_nodes), 3))
+
+    def forward(ranks):
+        mine = point_rank == ranks.rank
+        x_here, v_here = np.full_like(x_nodes, np.nan), np.full_like(velocity, np.nan)
+        owned = node_rank == ranks.rank
+        x_here[owned], v_here[owned] = x_nodes[owned], velocity[owned]
+        halo = NodeHalo(ranks, node_rank, reach)
+        current = halo.forward(x_points[mine], live[mine], x_here, v_here)
+        return current, halo.ghosts, x_here, v_here
+
+    for rank, (current, ghosts, x_here, v_here) in enumerate(on_threads(size, forward)):
+        mine = live & (point_rank == rank)
+        expected = np.zeros(len(x_nodes), dtype=bool)
+        if mine.any():
+            low, high = x_points[mine].min(axis=0) - reach, x_points[mine].max(axis=0) + reach
+            expected = np.all((x_nodes >= low) & (x_nodes <= high), axis=1)
+        expected &= node_rank != rank
+        assert np.array_equal(ghosts, np.flatnonzero(expected))
+        assert np.array_equal(current, expected | (node_rank == rank))
+        # the values are the owners', bitwise; nothing else was written
+        assert np.array_equal(x_here[current], x_nodes[current])
+        assert np.array_equal(v_here[current], velocity[current])
+        assert np.isnan(x_here[~current]).all() and np.isnan(v_here[~current]).all()
+        # the exactness the nodal lists need: every node within reach of a live point
+        if mine.any():
+            distance = np.linalg.norm(x_nodes[:, None] - x_points[mine][None], axis=2).min(axis=1)
+            assert current[distance <= reach].all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), size=st.integers(2, 4))
+def test_sums_to_owners_are_every_rank_s_partials_added_in_rank_order(seed, size):
+    rng = np.random.default_rng(seed)
+    n = 200
+    node_rank = rng.integers(size, size=n).astype(np.intc)
+    touched = rng.random((size, n)) < 0.3
+    mass = np.where(touched, rng.random((size, n)), 0.0)
+    force = np.where(touched[..., None], rng.standard_normal((size, n, 3)), 0.0)
+
+    def reverse(ranks):
+        m, f = mass[ranks.rank].copy(), force[ranks.rank].copy()
+        NodeHalo(ranks, node_rank, 0.1).sum_to_owners(touched[ranks.rank], m, f)
+        return m, f
+
+    expected_mass, expected_force = np.zeros(n), np.zeros((n, 3))
+    for r in range(size):  # rank order
+        expected_mass += mass[r]
+        expected_force += force[r]
+    for rank, (m, f) in enumerate(on_threads(size, reverse)):
+        owned = node_rank == rank
+        assert np.array_equal(m[owned], expected_mass[owned])
+        assert np.array_equal(f[owned], expected_force[owned])
+        # a node touched by its owner alone keeps the owner's partial, bit for bit
+        alone = owned & touched[rank] & (touched.sum(axis=0) == 1)
+        assert np.array_equal(m[alone], mass[rank][alone])
+
+
+def test_gather_owned_makes_every_node_current_on_every_rank():
+    rng = np.random.default_rng(5)
+    node_rank = rng.integers(3, size=100).astype(np.intc)
+    x = rng.random((100, 3))
+
+    def gather(ranks):
+        here = np.where((node_rank == ranks.rank)[:, None], x, np.nan)
+        NodeHalo(ranks, node_rank, 0.0).gather_owned(here)
+        return here
+
+    for here in on_threads(3, gather):
+        assert np.array_equal(here, x)
+
+
+def test_on_one_rank_every_node_is_owned_and_nothing_moves():
+    x_nodes, x_points, live, _, _ = _problem(2, 1)
+    halo = NodeHalo(_Ranks(), np.zeros(len(x_nodes), dtype=np.intc), 0.2)
+    before = x_nodes.copy()
+    assert halo.forward(x_points, live, x_nodes).all() and not len(halo.ghosts)
+    mass = np.random.default_rng(3).random(len(x_nodes))
+    expected = mass.copy()
+    halo.sum_to_owners(np.ones(len(x_nodes), dtype=bool), mass)
+    assert np.array_equal(mass, expected) and np.array_equal(x_nodes, before)
+
+
+def test_a_rank_without_live_points_gets_no_ghosts_and_still_sends_its_nodes():
+    x_nodes, x_points, live, point_rank, node_rank = _problem(4, 2)
+    live = live & (point_rank == 0)  # rank 1's points are all discarded
+
+    def forward(ranks):
+        mine = point_rank == ranks.rank
+        halo = NodeHalo(ranks, node_rank, 0.1)
+        return halo.forward(x_points[mine], live[mine], x_nodes.copy()), halo.ghosts
+
+    (current0, ghosts0), (current1, ghosts1) = on_threads(2, forward)
+    assert not len(ghosts1) and np.array_equal(current1, node_rank == 1)
+    assert len(ghosts0) and (node_rank[ghosts0] == 1).all()
+
+
+@pytest.mark.parametrize("owner, reach, message", [
+    (np.array([0, 2]), 0.1, "owner must give each node a rank in"),
+    (np.array([0, 1]), -1.0, "reach = -1.0 must be"),
+    (np.array([0, 1]), float("nan"), "reach = nan must be"),
+])
+def test_bad_arguments_are_named(owner, reach, message):
+    class Two(_Ranks):
+        size = 2
+
+    with pytest.raises(ValueError, match=message):
+        NodeHalo(Two(), owner, reach)
