@@ -155,3 +155,47 @@ subroutine index_range(nnz, indices, lo, hi)
   end do
   !$omp end parallel do
 end subroutine index_range
+
+! (out_ptr, out_indices) = the rows of (indptr, indices) with the rows listed in `rows` (0-based,
+! increasing) replaced by the rows of (new_ptr, new_indices), the k-th listed row by the k-th
+! new row: the nodal lists of the points whose rows an exact check found incomplete, rebuilt
+! alone and spliced into the kept lists. out_ptr(m + 1) = nnz - (the replaced rows' entries) +
+! nnz_new; out_indices must hold that many (at least 1).
+subroutine splice_rows(m, nnz, k, nnz_new, nout, indptr, indices, rows, new_ptr, new_indices, &
+                       out_ptr, out_indices)
+  implicit none
+  integer, intent(in) :: m, nnz, k, nnz_new, nout
+  integer, intent(in) :: indptr(m + 1), indices(nnz), rows(k), new_ptr(k + 1)
+  integer, intent(in) :: new_indices(nnz_new)
+  integer, intent(inout) :: out_ptr(m + 1), out_indices(nout)
+  integer :: p, j, first, count
+  integer, allocatable :: source(:)
+
+  allocate(source(m))
+  source = 0  ! 0: the old row; j > 0: the j-th new row
+  do j = 1, k
+    source(rows(j) + 1) = j
+  end do
+  out_ptr(1) = 0
+  do p = 1, m
+    if (source(p) == 0) then
+      out_ptr(p + 1) = out_ptr(p) + indptr(p + 1) - indptr(p)
+    else
+      out_ptr(p + 1) = out_ptr(p) + new_ptr(source(p) + 1) - new_ptr(source(p))
+    end if
+  end do
+  !$omp parallel do schedule(static) private(j, first, count)
+  do p = 1, m
+    j = source(p)
+    count = out_ptr(p + 1) - out_ptr(p)
+    if (j == 0) then
+      first = indptr(p)
+      out_indices(out_ptr(p) + 1:out_ptr(p) + count) = indices(first + 1:first + count)
+    else
+      first = new_ptr(j)
+      out_indices(out_ptr(p) + 1:out_ptr(p) + count) = new_indices(first + 1:first + count)
+    end if
+  end do
+  !$omp end parallel do
+  deallocate(source)
+end subroutine splice_rows

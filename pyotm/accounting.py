@@ -16,7 +16,8 @@ from __future__ import annotations
 import time as wall_clock
 
 #: the counters a rank keeps of its own lists
-COUNTERS = ("neighbour_list_builds", "neighbour_list_checks", "epsilon_list_builds")
+COUNTERS = ("neighbour_list_builds", "neighbour_list_checks", "epsilon_list_builds",
+            "neighbour_list_partial_builds")
 
 
 def combined(base: dict, parts: list[dict]) -> dict:
@@ -34,7 +35,7 @@ def combined(base: dict, parts: list[dict]) -> dict:
               "phase_seconds": phases}
     for key in COUNTERS:
         counts = [part[key] for part in parts if part[key] is not None]
-        totals[key] = None if not counts else (base[key] or 0) + max(counts)
+        totals[key] = None if not counts else (base.get(key) or 0) + max(counts)
     return totals
 
 
@@ -57,7 +58,7 @@ def per_rank(base: dict | None, parts: list[dict], since_s: float) -> dict:
            "phase_seconds": phases}
     for key in COUNTERS:
         own[key] = (None if parts[0][key] is None else
-                    [(b or 0) + part[key] for b, part in zip(base[key], parts)])
+                    [(b or 0) + part[key] for b, part in zip(base.get(key, [0] * size), parts)])
     return own
 
 
@@ -89,7 +90,8 @@ class RunAccounting:
                 "phase_seconds": dict(sim.timings),
                 "neighbour_list_builds": sim.neighbourhoods.builds,
                 "neighbour_list_checks": sim.neighbourhoods.checks,
-                "epsilon_list_builds": None if erosion is None else erosion.neighbours.builds}
+                "epsilon_list_builds": None if erosion is None else erosion.neighbours.builds,
+                "neighbour_list_partial_builds": sim.neighbourhoods.partial_builds}
 
     def totals(self, collective: bool = True) -> dict:
         """The run's figures (:func:`combined`), with ``per_mpi_rank`` (:func:`per_rank`; None

@@ -13,7 +13,10 @@ a local one (the displacements of the nodes near each point only, ``local_displa
 both in one kernel, ``displacement_exceeds``), are the lists checked exactly:
 ``fortran/neighbours.f90`` counts, through a cell list of the nodes, the nodes within
 ``support (1 + skin/2)`` of each point that are missing from its list. If none is, the lists are complete within that radius and the bound starts again from the current positions;
-otherwise they are rebuilt. The global bound (the fastest node counts against every point) fails
+otherwise the rows that lack a node are built again and spliced into the others (all of them,
+where they are more than ``PARTIAL_REBUILD_FRACTION`` of the rows): the rows are those of a
+full build either way, and a fracturing body, whose crack faces open past the skin here and
+there, rebuilds a few rows instead of every list. The global bound (the fastest node counts against every point) fails
 at almost every step once fragments fly apart; the local one only where nodes move past a point
 faster than its skin allows. The exact check, a small fraction of the cost of a rebuild
 (benchmarks/bench_neighbours.py), keeps the lists while no node has really entered a support. Points that are skipped (discarded) get empty rows at a build. The transposed lists
@@ -239,6 +242,13 @@ def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: 
 #: epsilon-ball and 44 nodes per support: a search then visits 9 pencils (benchmarks/RESULTS.md).
 CELL_FRACTION = 1.0
 
+#: Where the exact check finds more than this fraction of the needed points' lists incomplete,
+#: all of them are built again; otherwise only those rows, spliced into the others. A full
+#: build searches every point, a partial one the incomplete points and copies the other rows,
+#: so it is the cheaper while the rows it searches are fewer than about all of them; half
+#: keeps the copy well below the search it saves.
+PARTIAL_REBUILD_FRACTION = 0.5
+
 
 class NodalNeighbourhoods:
     """Verlet lists of nodes around material points, in CSR form (0-based, ``np.intc``).
@@ -247,8 +257,9 @@ class NodalNeighbourhoods:
     material point in increasing order; ``node_ptr (N+1,)``, ``entry (nnz,)``, ``entry_row (nnz,)``:
     for node ``a`` the CSR entries ``entry[node_ptr[a]:node_ptr[a+1]]`` that refer to it, and
     their material points ``entry_row`` (increasing), made on first use after a build (the
-    solver's step needs no transposed lists). ``builds`` counts rebuilds, ``checks`` the
-    exact checks that kept the lists.
+    solver's step needs no transposed lists). ``builds`` counts rebuilds (``partial_builds`` of
+    them of the incomplete rows only, ``rows_rebuilt`` rows in all), ``checks`` the exact
+    checks that kept the lists.
     """
 
     def __init__(self, skin: float = 0.3, threads: int | None = None):
@@ -258,6 +269,8 @@ class NodalNeighbourhoods:
         self.threads = threads
         self.builds = 0
         self.checks = 0
+        self.partial_builds = 0  # of the builds, those of the incomplete rows only
+        self.rows_rebuilt = 0  # the rows they made
         self._x_nodes = self._x_points = self._radius = None
         self._box_work = BoxWork()  # the bound's boxes, kept between checks
 
@@ -278,7 +291,8 @@ class NodalNeighbourhoods:
 
     def update(self, x_nodes: np.ndarray, x_points: np.ndarray, support_radius: np.ndarray,
                skip: np.ndarray | None = None) -> bool:
-        """Make the lists valid for the current positions; return True if they were rebuilt.
+        """Make the lists valid for the current positions; return True if they were rebuilt
+        (all of them, or the rows that the exact check found incomplete).
 
         ``support_radius (M,)`` [m]: the max-ent support radius of each material point.
         ``skip (M,)`` bool, optional: points whose lists are not needed now (discarded points).
@@ -291,9 +305,20 @@ class NodalNeighbourhoods:
         if not self._within_bound(x_nodes, x_points, support_radius, skip):
             radius = support_radius * (1 + 0.5 * self.skin)
             with using_threads(self.threads):
-                complete = self._complete(x_nodes, x_points, radius, skip)
-            if not complete:
+                incomplete, cells = self._incomplete(x_nodes, x_points, radius, skip)
+            if len(incomplete) > PARTIAL_REBUILD_FRACTION * np.count_nonzero(~skip):
                 self._build(x_nodes, x_points, support_radius, skip)
+                return True
+            if len(incomplete):
+                with using_threads(self.threads):
+                    self._rebuild_rows(incomplete, cells, x_points, support_radius)
+                # the rebuilt rows are complete within their full radius, the others within
+                # the check's
+                radius[incomplete] = support_radius[incomplete] * (1 + self.skin)
+                self._set_reference(x_nodes, x_points, radius, skip)
+                self.builds += 1
+                self.partial_builds += 1
+                self.rows_rebuilt += len(incomplete)
                 return True
             self._set_reference(x_nodes, x_points, radius, skip)
             self.checks += 1
@@ -315,17 +340,37 @@ class NodalNeighbourhoods:
         return displacement_exceeds(x_nodes, self._x_nodes, x_points, self._x_points, reach,
                                     slack, points=needed, work=self._box_work) == 0
 
-    def _complete(self, x_nodes, x_points, radius, skip) -> bool:
-        """Whether every node within ``radius`` of each point not skipped is in its list."""
+    def _incomplete(self, x_nodes, x_points, radius, skip) -> tuple[np.ndarray, CellList | None]:
+        """The points not skipped (np.intc, increasing) whose lists lack a node within
+        ``radius`` of them, and the cell list of the nodes that found them."""
         if np.all(skip):
-            return True
+            return np.zeros(0, dtype=np.intc), None
         cells = CellList(x_nodes, CELL_FRACTION * float(np.median(radius[~skip])))
         visit = self._visit[~skip[self._visit]]  # the build's order: any order gives the counts
         if len(visit) != np.count_nonzero(~skip):  # a point skipped at the build is needed
             visit = cells.visiting_order(x_points, np.flatnonzero(~skip).astype(np.intc))
         missing = count_missing(cells, x_points, x_nodes, radius, self.indptr, self.indices,
                                 visit, np.zeros(len(x_nodes), dtype=np.intc))
-        return not np.any(missing)
+        return np.flatnonzero(missing).astype(np.intc), cells
+
+    def _rebuild_rows(self, rows, cells: CellList, x_points, support_radius) -> None:
+        """The lists of the points ``rows`` made again (every node within ``support_radius
+        (1 + skin)``, found through ``cells``) and spliced into the others
+        (``fortran/csr.f90``, splice_rows): the rows of a full build, the cost of a search of
+        these points and a copy of the rest."""
+        x = np.ascontiguousarray(x_points[rows])
+        radius = np.asarray(support_radius, dtype=np.float64)[rows] * (1 + self.skin)
+        visit = cells.visiting_order(x, np.arange(len(rows), dtype=np.intc))
+        new_ptr, new_indices = within_radius(cells, x, radius, visit=visit)
+        old_ptr, old_indices = self.indptr, self.indices
+        nout = len(old_indices) - int(np.sum(old_ptr[rows + 1] - old_ptr[rows])) + len(new_indices)
+        out_ptr = np.empty_like(old_ptr)
+        out_indices = np.empty(max(nout, 1), dtype=np.intc)
+        _kernels.splice_rows(old_ptr, old_indices if len(old_indices) else np.zeros(1, np.intc),
+                             rows, new_ptr, new_indices if len(new_indices) else
+                             np.zeros(1, np.intc), out_ptr, out_indices)
+        self.indptr, self.indices = out_ptr, out_indices[:nout]
+        self._transposed = None
 
     def _set_reference(self, x_nodes, x_points, radius, skip) -> None:
         """The lists are complete within ``radius`` of the current positions (skipped points aside)."""

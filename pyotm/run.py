@@ -631,6 +631,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries, body=None
         "neighbour_list_builds": totals["neighbour_list_builds"],
         "neighbour_list_checks": totals["neighbour_list_checks"],
         "epsilon_list_builds": totals["epsilon_list_builds"],
+        "neighbour_list_partial_builds": totals["neighbour_list_partial_builds"],
         "per_mpi_rank": _per_rank_entries(sim, totals),
         "reference": case.reference, "parameters": {"config": config, **case.parameters},
     }

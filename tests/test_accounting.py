@@ -5,9 +5,10 @@ many ranks."""
 from pyotm.accounting import COUNTERS, combined, per_rank
 
 
-def _part(wall, phases, builds, checks, epsilon):
+def _part(wall, phases, builds, checks, epsilon, partial=0):
     return {"wall_time_s": wall, "phase_seconds": phases, "neighbour_list_builds": builds,
-            "neighbour_list_checks": checks, "epsilon_list_builds": epsilon}
+            "neighbour_list_checks": checks, "epsilon_list_builds": epsilon,
+            "neighbour_list_partial_builds": partial}
 
 
 NO_RECORD = {"wall_time_s": 0.0, "phase_seconds": {}, **{key: 0 for key in COUNTERS}}
@@ -48,13 +49,24 @@ def test_every_rank_keeps_its_own_figures_across_a_resume_on_as_many_ranks():
     assert recorded == {"since_s": 0.0, "wall_time_s": [1.0, 1.5],
                         "phase_seconds": {"forces": [0.5, 0.75]},
                         "neighbour_list_builds": [1, 3], "neighbour_list_checks": [2, 4],
-                        "epsilon_list_builds": [1, 1]}
+                        "epsilon_list_builds": [1, 1], "neighbour_list_partial_builds": [0, 0]}
     second = [_part(2.0, {"forces": 1.0, "erosion": 0.25}, 1, 1, 1),
               _part(2.0, {"forces": 0.25}, 0, 1, 1)]
     assert per_rank(recorded, second, since_s=5e-6) == {
         "since_s": 0.0, "wall_time_s": [3.0, 3.5],
         "phase_seconds": {"forces": [1.5, 1.0], "erosion": [0.25, 0.0]},
         "neighbour_list_builds": [2, 3], "neighbour_list_checks": [3, 5],
-        "epsilon_list_builds": [2, 2]}
+        "epsilon_list_builds": [2, 2], "neighbour_list_partial_builds": [0, 0]}
     # another number of ranks: they count from the resume
     assert per_rank(None, second, since_s=5e-6)["since_s"] == 5e-6
+
+
+def test_a_record_from_before_the_partial_builds_counts_them_from_the_resume():
+    record = {"wall_time_s": 10.0, "phase_seconds": {}, "neighbour_list_builds": 20,
+              "neighbour_list_checks": 30, "epsilon_list_builds": 3}  # no partial builds
+    parts = [_part(1.0, {}, 3, 2, 1, partial=2), _part(2.0, {}, 2, 1, 1, partial=1)]
+    assert combined(record, parts)["neighbour_list_partial_builds"] == 2
+    recorded = {"since_s": 0.0, "wall_time_s": [1.0, 1.5], "phase_seconds": {},
+                "neighbour_list_builds": [1, 3], "neighbour_list_checks": [2, 4],
+                "epsilon_list_builds": [1, 1]}
+    assert per_rank(recorded, parts, 5e-6)["neighbour_list_partial_builds"] == [2, 1]

@@ -40,7 +40,8 @@ RUN = ["run", "cap", "--resolution", "tiny", "--quiet", "--threads", "2", "--t-e
 T_END = 12e-6
 #: summary entries that measure the machine (or how the process sat on it), not the run
 TIMING = ("wall_time_s", "mp_steps_per_s", "phase_seconds", "neighbour_list_builds",
-          "neighbour_list_checks", "epsilon_list_builds", "peak_rss_mb_per_rank", "omp_proc_bind")
+          "neighbour_list_checks", "neighbour_list_partial_builds", "epsilon_list_builds",
+          "peak_rss_mb_per_rank", "omp_proc_bind")
 
 #: The child process: the command line with one function wrapped to SIGKILL the process (or to
 #: lower the file size limit) at the N-th call.  argv: mode, N, then pyotm's arguments.

@@ -29,12 +29,19 @@ def test_skin_never_misses_a_neighbour_under_random_motion(skin):
     radius = np.full(m, 0.15)
     nb = NodalNeighbourhoods(skin=skin)
     for _ in range(60):
+        before = nb.builds - nb.partial_builds, listed(nb, m, n) if nb.builds else None
+        rows_before = nb.rows_rebuilt
         rebuilt = nb.update(x_nodes, x_points, radius)
         exact = exact_neighbours(x_nodes, x_points, radius)
         have = listed(nb, m, n)
         assert not np.any(exact & ~have), "a node within the support radius is missing"
-        if rebuilt:  # a build lists exactly the nodes within support + skin
-            assert np.array_equal(have, exact_neighbours(x_nodes, x_points, radius * (1 + skin)))
+        full = exact_neighbours(x_nodes, x_points, radius * (1 + skin))
+        if rebuilt and nb.builds - nb.partial_builds > before[0]:
+            assert np.array_equal(have, full)  # a build lists exactly the nodes within support + skin
+        elif rebuilt:  # a partial one: its rows so, and the other rows as they were
+            changed = np.flatnonzero(np.any(have != before[1], axis=1))
+            assert len(changed) <= nb.rows_rebuilt - rows_before
+            assert np.array_equal(have[changed], full[changed])
         # random motion of nodes and points, and slowly growing supports
         x_nodes += rng.normal(scale=0.0015, size=x_nodes.shape)
         x_points += rng.normal(scale=0.0015, size=x_points.shape)
@@ -42,8 +49,9 @@ def test_skin_never_misses_a_neighbour_under_random_motion(skin):
         x_nodes += drift
         x_points += drift
         radius *= 1.002
-    if skin > 0:
-        assert nb.builds < 30  # the skin saved rebuilds, despite the large common translation
+    if skin > 0:  # the skin saved rebuilds, despite the large common translation: fewer rows
+        # searched than 30 full builds would search (a partial build searches its rows only)
+        assert (nb.builds - nb.partial_builds) * m + nb.rows_rebuilt < 30 * m
 
 
 def two_blocks(spacing=0.1, size=5):
@@ -194,6 +202,65 @@ def test_a_node_entering_a_support_forces_a_rebuild():
         exact = exact_neighbours(x_nodes, x_points, radius)
         assert not np.any(exact & ~listed(nb, len(x_points), len(x_nodes)))
     assert nb.builds > 1 and nb.checks > 0
+
+
+def test_a_node_entering_one_support_rebuilds_the_rows_that_lack_it_alone(no_array_copies):
+    """A node that jumps into the supports of a few points: the exact check finds their rows
+    incomplete, and only those are built again (the rows of a full build there), spliced into
+    the others, which stay as they were; the bound then holds from the new positions."""
+    x_nodes, x_points, left = two_blocks()
+    radius = np.full(len(x_points), 0.15)
+    nb = NodalNeighbourhoods(skin=0.2)
+    nb.update(x_nodes, x_points, radius)
+    m, n = len(x_points), len(x_nodes)
+    before = listed(nb, m, n)
+    x_nodes[0] = x_points[60] + [0.01, 0.0, 0.0]  # far from where it was
+    with no_array_copies():
+        assert nb.update(x_nodes, x_points, radius)
+    have = listed(nb, m, n)
+    full = exact_neighbours(x_nodes, x_points, radius * 1.2)
+    lacked = np.flatnonzero(exact_neighbours(x_nodes, x_points, radius * 1.1)[:, 0] & ~before[:, 0])
+    assert nb.builds == 2 and nb.partial_builds == 1 and nb.rows_rebuilt == len(lacked) > 0
+    assert np.array_equal(have[lacked], full[lacked])
+    others = np.setdiff1d(np.arange(m), lacked)
+    assert np.array_equal(have[others], before[others])
+    assert np.all(np.diff(nb.indices[nb.indptr[lacked[0]]:nb.indptr[lacked[0] + 1]]) > 0)
+    assert not np.any(exact_neighbours(x_nodes, x_points, radius) & ~have)
+    assert not nb.update(x_nodes, x_points, radius)  # nothing has moved since
+    assert nb.builds == 2
+
+
+def test_lists_incomplete_at_most_points_are_all_built_again():
+    rng = np.random.default_rng(8)
+    x_nodes, x_points = rng.random((400, 3)), rng.random((300, 3))
+    radius = np.full(300, 0.15)
+    nb = NodalNeighbourhoods(skin=0.2)
+    nb.update(x_nodes, x_points, radius)
+    x_nodes = rng.random((400, 3))  # every node somewhere else
+    assert nb.update(x_nodes, x_points, radius)
+    assert nb.builds == 2 and nb.partial_builds == 0
+    assert np.array_equal(listed(nb, 300, 400), exact_neighbours(x_nodes, x_points, radius * 1.2))
+
+
+def test_splice_kernel_matches_numpy_and_copies_nothing(no_array_copies):
+    rng = np.random.default_rng(9)
+    m = 50
+    counts = rng.integers(0, 6, m)
+    indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.intc)
+    indices = rng.integers(0, 1000, indptr[-1]).astype(np.intc)
+    rows = np.sort(rng.choice(m, 12, replace=False)).astype(np.intc)
+    new_counts = rng.integers(0, 9, len(rows))
+    new_ptr = np.concatenate([[0], np.cumsum(new_counts)]).astype(np.intc)
+    new_indices = rng.integers(0, 1000, new_ptr[-1]).astype(np.intc)
+    expected = [indices[indptr[p]:indptr[p + 1]] for p in range(m)]
+    for j, p in enumerate(rows):
+        expected[p] = new_indices[new_ptr[j]:new_ptr[j + 1]]
+    nout = sum(len(row) for row in expected)
+    out_ptr, out_indices = np.empty(m + 1, dtype=np.intc), np.empty(nout, dtype=np.intc)
+    with no_array_copies():
+        _kernels.splice_rows(indptr, indices, rows, new_ptr, new_indices, out_ptr, out_indices)
+    assert np.array_equal(out_ptr, np.concatenate([[0], np.cumsum([len(r) for r in expected])]))
+    assert np.array_equal(out_indices, np.concatenate(expected))
 
 
 def test_skipped_points_are_not_checked_until_needed_again():
