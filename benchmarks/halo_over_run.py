@@ -26,10 +26,6 @@ import argparse
 import json
 import time
 
-#: the epsilon-lists' radius over epsilon (Eigenerosion: a skin of 0.3 epsilon), the reach of
-#: the ghost points of eq. (3) (PointHalo)
-EPSILON_REACH = 1.3
-
 
 def count_ghosts(x_nodes, x_points, radius, live, failed, ranks, epsilon_reach, threads=None):
     """Rows for each R in ``ranks``: owned nodes, ghost nodes by supports and by boxes (mean and
@@ -89,6 +85,7 @@ def count_ghosts(x_nodes, x_points, radius, live, failed, ranks, epsilon_reach, 
 def main(argv=None) -> None:
     import numpy as np
 
+    from pyotm.erosion import EPSILON_SKIN_FRACTION
     from pyotm.output.checkpoint import load_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -96,7 +93,7 @@ def main(argv=None) -> None:
     parser.add_argument("--ranks", nargs="+", type=int, default=[2, 4, 8, 64, 512])
     parser.add_argument("--epsilon-mm", type=float, default=None,
                         help="epsilon of eq. (3) [mm] (default: the run's summary.json beside "
-                             "the checkpoint); the epsilon-lists reach 1.3 epsilon")
+                             "the checkpoint); the epsilon-lists reach (1 + their skin) epsilon")
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--json", default=None, help="also write the rows to this file")
     args = parser.parse_args(argv)
@@ -110,7 +107,7 @@ def main(argv=None) -> None:
         epsilon = args.epsilon_mm * 1e-3 if args.epsilon_mm else run["epsilon"]
         if epsilon is None:
             parser.error(f"{path}: no summary.json beside it gives epsilon; pass --epsilon-mm")
-        reach = EPSILON_REACH * epsilon
+        reach = (1 + EPSILON_SKIN_FRACTION) * epsilon  # the epsilon-lists' radius
         # the Verlet radius of the nodal lists, (1 + skin) times the max-ent support radius
         scale = np.sqrt(-np.log(run["tol0"]) / run["gamma"]) * (1 + run["skin"])
         live = ~mp.discarded

@@ -367,12 +367,17 @@ def _rows_listing(indptr, indices, flagged: np.ndarray, rows: np.ndarray) -> np.
     return holding
 
 
+#: the Verlet skin of the epsilon-lists as a fraction of epsilon (Eigenerosion's default)
+EPSILON_SKIN_FRACTION = 0.3
+
+
 class Eigenerosion:
     """Eigenerosion criterion, eqs. (3)-(5): points with G_p >= G_c fail.
 
     critical_energy_release_rate: G_c [J/m^2]; C: normalising constant of eq. (3) (default
     ``C_3D`` = 5.744, the LEFM value at nu = 0.3); epsilon: radius of the ball [m] (``from_spacing`` sets it as a multiple of
-    the material-point spacing); skin: Verlet skin of the neighbour list [m] (default 0.3 eps).
+    the material-point spacing); skin: Verlet skin of the neighbour list [m] (default
+    ``EPSILON_SKIN_FRACTION`` eps).
     """
 
     def __init__(self, critical_energy_release_rate: float, C: float = C_3D, *,
@@ -382,7 +387,8 @@ class Eigenerosion:
         self.C = _positive("C", C)
         self.epsilon = _positive("epsilon", epsilon)
         self.neighbours = EpsilonNeighbours(self.epsilon,
-                                            0.3 * self.epsilon if skin is None else skin)
+                                            EPSILON_SKIN_FRACTION * self.epsilon if skin is None
+                                            else skin)
         self.last_energy_release_rate: np.ndarray | None = None
         self.last_evaluated: np.ndarray | None = None
 

@@ -2,7 +2,8 @@
 of a step in which each node is moved by one rank, its owner, instead of by every rank.
 
 Nodes keep their global numbering on every rank; what a rank holds current is its own nodes
-and its ghosts. :class:`NodeHalo` makes the two exchanges of a step:
+and its ghosts. :class:`NodeHalo` makes the two exchanges of a step, and a third at the steps
+that need every node (:meth:`NodeHalo.gather_owned`):
 
 - **forward** (:meth:`NodeHalo.forward`): each owner sends the values of its nodes (positions,
   velocities, ...) that lie within ``reach`` of the box bounding another rank's live points to
@@ -17,7 +18,7 @@ and its ghosts. :class:`NodeHalo` makes the two exchanges of a step:
   them in rank order: the same bits whatever the number of threads, and the sum of one process
   to round-off.
 
-Every rank calls both, in the same order. They use the picklable collectives of
+Every rank calls each, in the same order. They use the picklable collectives of
 :class:`~pyotm.distributed.Ranks` (``allgather``, ``alltoall``), so that thread ranks test
 them without MPI (tests/test_node_halo.py).
 """
@@ -60,14 +61,15 @@ class NodeHalo:
         boxes = ranks.allgather(box)
         mine = self.owned
         x_mine = np.ascontiguousarray(x_nodes[mine])
+        every = np.ones(len(mine), dtype=np.intc)
+        inside = np.empty(len(mine), dtype=np.intc)
         outgoing = []
         for r, other in enumerate(boxes):  # what each rank needs of this rank's nodes
             if r == ranks.rank or other is None or not len(mine):
                 outgoing.append(None)
                 continue
-            inside = np.empty(len(mine), dtype=np.intc)
-            _kernels.flagged_in_box(x_mine.T, np.ones(len(mine), dtype=np.intc),
-                                    other[0] - self.reach, other[1] + self.reach, inside)
+            _kernels.flagged_in_box(x_mine.T, every, other[0] - self.reach,
+                                    other[1] + self.reach, inside)
             near = mine[inside != 0]
             outgoing.append((near, x_nodes[near], *(v[near] for v in values)) if len(near)
                             else None)
@@ -92,11 +94,11 @@ class NodeHalo:
         so where only the owner touches a node, its sum is the owner's partial, bitwise."""
         ranks = self.ranks
         touched = np.asarray(touched, dtype=bool)
-        foreign = np.flatnonzero(touched & ~self.owned_mask)
+        foreign = np.flatnonzero(touched & ~self.owned_mask)  # none is this rank's
         owners = self.owner[foreign]
         outgoing = []
         for r in range(ranks.size):
-            ids = foreign[owners == r] if r != ranks.rank else foreign[:0]
+            ids = foreign[owners == r]
             outgoing.append((ids, *(s[ids] for s in sums)) if len(ids) else None)
         received = ranks.alltoall(outgoing)
         own = [s[self.owned].copy() for s in sums]
