@@ -329,9 +329,12 @@ end subroutine displacement_bound
 ! and u = x - x0, and for each point the smaller of two upper bounds of |u_t - u(p)| over the
 ! targets now within `cell`: the global one, max_t |u_t - u_mean| + |u(p) - u_mean| (u_mean the
 ! targets' mean displacement, so that a body in flight costs nothing), and the local one of
-! displacement_bound (the same cells and boxes). Nothing per point is stored; cells(n) is work.
+! displacement_bound (the same cells and boxes); cells(n) is work. Where mb = m and
+! exceeded(1) > 0, bounds(p) = the smaller of the two bounds of each point with active(p) /= 0
+! (pass 4 below); otherwise bounds holds nothing to use (mb = 1: nothing per point is stored).
 !
-! Three parallel passes, each giving the same bits at any thread count:
+! Three parallel passes (four where bounds are asked for), each giving the same bits at any
+! thread count:
 ! 1. over fixed chunks of `chunk` targets: each chunk's displacement sum (u_mean adds them in
 !    chunk order), every target's cell (0 for one that does not count) and how many targets
 !    fall in each of at most `nbin` runs of consecutive cells;
@@ -339,14 +342,16 @@ end subroutine displacement_bound
 !    counts), sets their boxes and fills them from its targets, with the largest distance from
 !    the mean: min and max, exact in any order, and every box is set and filled by one thread;
 ! 3. over the points: how many are past the global bound; then, with the cells' boxes widened
-!    where they are many (merge_neighbour_boxes), each one's local bound.
-subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active, slack, low, &
-                                cell, dims, lo, hi, cells, exceeded)
+!    where they are many (merge_neighbour_boxes), each one's local bound;
+! 4. where mb = m and some point is past both: the local bound of the points within the global
+!    one too (the boxes widened), so that every point has the smaller of its two.
+subroutine displacement_exceeds(n, m, ncell, ms, mb, xt, xt0, tactive, x, x0, active, slack, &
+                                low, cell, dims, lo, hi, cells, bounds, exceeded)
   use omp_lib, only: omp_get_num_threads, omp_get_thread_num
   implicit none
-  integer, intent(in) :: n, m, ncell, ms, dims(3), tactive(n), active(m)
+  integer, intent(in) :: n, m, ncell, ms, mb, dims(3), tactive(n), active(m)
   real(8), intent(in) :: xt(3, n), xt0(3, n), x(3, m), x0(3, m), slack(ms), low(3), cell
-  real(8), intent(inout) :: lo(3, ncell), hi(3, ncell)
+  real(8), intent(inout) :: lo(3, ncell), hi(3, ncell), bounds(mb)
   integer, intent(inout) :: cells(n), exceeded(1)
   integer, parameter :: chunk = 4096, nbin = 4096
   integer :: t, p, nt, count, c, nchunk, ch, width, nbins, b, me, nthread, first, last, here
@@ -355,7 +360,8 @@ subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active
   integer, allocatable :: chunk_count(:), hist(:)
   integer(8) :: before
   real(8), allocatable :: chunk_sum(:, :)
-  real(8) :: mean(3), ut(3), u(3), part(3), far2, g, bound, s
+  real(8) :: mean(3), ut(3), u(3), part(3), far2, g, bound, s, gp
+  logical :: record
 
   exceeded(1) = 0
   nchunk = (n + chunk - 1) / chunk
@@ -436,22 +442,42 @@ subroutine displacement_exceeds(n, m, ncell, ms, xt, xt0, tactive, x, x0, active
   ! merge_neighbour_boxes); the widening costs a few passes over the cells
   widened = 3 * int(count, 8) > int(ncell, 8)
   if (widened) call merge_neighbour_boxes(ncell, dims, lo, hi)
+  record = mb == m
   count = 0
-  !$omp parallel do schedule(dynamic, 512) private(u, bound, s) reduction(+:count)
+  !$omp parallel do schedule(dynamic, 512) private(u, bound, s, gp) reduction(+:count)
   do p = 1, m
     if (active(p) == 0) cycle
     s = slack(min(p, ms))
     u = x(:, p) - x0(:, p)
-    if (g + sqrt(sum((u - mean)**2)) <= s) cycle
+    gp = g + sqrt(sum((u - mean)**2))
+    if (gp <= s) then
+      if (record) bounds(p) = gp
+      cycle
+    end if
     if (widened) then
       call merged_box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, bound)
     else
       call box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, bound)
     end if
+    if (record) bounds(p) = min(gp, bound)
     if (bound > s) count = count + 1
   end do
   !$omp end parallel do
   exceeded(1) = count
+  if (.not. record .or. count == 0) return
+  ! the caller checks the points by their bounds: the local one of those within the global
+  if (.not. widened) call merge_neighbour_boxes(ncell, dims, lo, hi)
+  !$omp parallel do schedule(dynamic, 512) private(u, bound, s, gp)
+  do p = 1, m
+    if (active(p) == 0) cycle
+    s = slack(min(p, ms))
+    u = x(:, p) - x0(:, p)
+    gp = g + sqrt(sum((u - mean)**2))
+    if (gp > s) cycle
+    call merged_box_bound(ncell, dims, low, cell, lo, hi, x(:, p), u, bound)
+    bounds(p) = min(gp, bound)
+  end do
+  !$omp end parallel do
 end subroutine displacement_exceeds
 
 ! Widens, in place, the box of every cell of the grid (see displacement_bound) to the union of

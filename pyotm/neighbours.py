@@ -10,10 +10,14 @@ have come within ``support`` only if ``|u_a - u_p| > skin``, and
 (the mean nodal displacement, so that a body in flight does not trigger rebuilds). Only where
 that bound exceeds what is left of a point's skin (its support radius may grow), and so does
 a local one (the displacements of the nodes near each point only, ``local_displacement_bound``;
-both in one kernel, ``displacement_exceeds``), are the lists checked exactly:
+both in one kernel, ``displacement_exceeds``), are lists checked exactly, and only the rows
+whose bound proves less of them than a check would:
 ``fortran/neighbours.f90`` counts, through a cell list of the nodes, the nodes within
-``support (1 + skin/2)`` of each point that are missing from its list. If none is, the lists are complete within that radius and the bound starts again from the current positions;
-otherwise the rows that lack a node are built again and spliced into the others (all of them,
+``support (1 + skin/2)`` of each of those points that are missing from its list. Every other
+row is complete within its reference radius less its own bound (a node within ``r_ref - b_p`` now
+was within ``r_ref`` then), so the bound starts again from the current positions with each
+row's radius what was proved of it;
+the rows that lack a node are built again and spliced into the others (all of them,
 where they are more than ``PARTIAL_REBUILD_FRACTION`` of the rows): the rows are those of a
 full build either way, and a fracturing body, whose crack faces open past the skin here and
 there, rebuilds a few rows instead of every list. The global bound (the fastest node counts against every point) fails
@@ -211,7 +215,8 @@ class BoxWork:
 
 
 def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: float, slack,
-                         targets=None, points=None, work: BoxWork | None = None) -> int:
+                         targets=None, points=None, work: BoxWork | None = None,
+                         bounds: np.ndarray | None = None) -> int:
     """How many ``points`` (M,) bool (default all) of ``x (M, 3)`` some target (``targets``
     (N,) bool of ``x_targets (N, 3)``, default all) now within ``reach`` [m] may have moved
     towards by more than ``slack`` (float, or (M,)) since the references (``x_reference``,
@@ -220,7 +225,10 @@ def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: 
     plus the point's) and :func:`local_displacement_bound`'s (``fortran/neighbours.f90``,
     displacement_exceeds: the same cells and boxes, nothing per point stored). 0 means that no
     pair closer than ``reach`` now was farther than ``reach + slack`` at the references.
-    ``work``: the boxes' arrays to reuse (:class:`BoxWork`; new ones where None)."""
+    ``work``: the boxes' arrays to reuse (:class:`BoxWork`; new ones where None). ``bounds``
+    (M,) float64, optional: where the return is > 0, each of ``points``' bound (the smaller of
+    the two, which holds for the targets within ``reach`` of it), so that a caller can check
+    only the points whose bound proves too little; nothing to use where it is 0."""
     n, m = len(x_targets), len(x)
     targets = np.ones(n, dtype=np.intc) if targets is None else targets.astype(np.intc)
     points = np.ones(m, dtype=np.intc) if points is None else points.astype(np.intc)
@@ -231,9 +239,14 @@ def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: 
     slack = np.ascontiguousarray(np.atleast_1d(np.asarray(slack, dtype=np.float64)))
     exceeded = np.zeros(1, dtype=np.intc)
     cells = np.empty(n, dtype=np.intc) if work is None else work.cells(n)
+    if bounds is None:
+        bounds = np.zeros(1)
+    elif bounds.shape != (m,) or bounds.dtype != np.float64 or not bounds.flags.c_contiguous:
+        raise ValueError(f"bounds: a contiguous float64 array of shape ({m},) is needed, "
+                         f"not {bounds.dtype} {bounds.shape}")
     _kernels.displacement_exceeds(x_targets.T, x_targets_reference.T, targets, x.T,
                                   x_reference.T, points, slack, low, cell, dims, lo.T, hi.T,
-                                  cells, exceeded)
+                                  cells, bounds, exceeded)
     return int(exceeded[0])
 
 
@@ -271,6 +284,7 @@ class NodalNeighbourhoods:
         self.checks = 0
         self.partial_builds = 0  # of the builds, those of the incomplete rows only
         self.rows_rebuilt = 0  # the rows they made
+        self.rows_checked = 0  # the rows the exact checks searched
         self._x_nodes = self._x_points = self._radius = None
         self._box_work = BoxWork()  # the bound's boxes, kept between checks
 
@@ -302,26 +316,33 @@ class NodalNeighbourhoods:
         if self._x_nodes is None or self._unreliable(x_nodes, x_points, skip):
             self._build(x_nodes, x_points, support_radius, skip)
             return True
-        if not self._within_bound(x_nodes, x_points, support_radius, skip):
-            radius = support_radius * (1 + 0.5 * self.skin)
+        bounds = np.empty(len(x_points))
+        if self._within_bound(x_nodes, x_points, support_radius, skip, bounds):
+            return False
+        needed = ~skip
+        # each row is complete within what its own bound proves (a node within r_ref - b_p now
+        # was within r_ref then); the rows for which that is less than an exact check would
+        # prove are checked, the others keep it
+        check_radius = support_radius * (1 + 0.5 * self.skin)
+        flagged = needed & (self._radius - bounds < check_radius)
+        with using_threads(self.threads):
+            incomplete, cells = self._incomplete(x_nodes, x_points, check_radius, skip, flagged)
+        if len(incomplete) > PARTIAL_REBUILD_FRACTION * np.count_nonzero(needed):
+            self._build(x_nodes, x_points, support_radius, skip)
+            return True
+        radius = np.where(needed & ~flagged, self._radius - bounds, check_radius)
+        self.rows_checked += int(np.count_nonzero(flagged))
+        if len(incomplete):
             with using_threads(self.threads):
-                incomplete, cells = self._incomplete(x_nodes, x_points, radius, skip)
-            if len(incomplete) > PARTIAL_REBUILD_FRACTION * np.count_nonzero(~skip):
-                self._build(x_nodes, x_points, support_radius, skip)
-                return True
-            if len(incomplete):
-                with using_threads(self.threads):
-                    self._rebuild_rows(incomplete, cells, x_points, support_radius)
-                # the rebuilt rows are complete within their full radius, the others within
-                # the check's
-                radius[incomplete] = support_radius[incomplete] * (1 + self.skin)
-                self._set_reference(x_nodes, x_points, radius, skip)
-                self.builds += 1
-                self.partial_builds += 1
-                self.rows_rebuilt += len(incomplete)
-                return True
+                self._rebuild_rows(incomplete, cells, x_points, support_radius)
+            radius[incomplete] = support_radius[incomplete] * (1 + self.skin)
             self._set_reference(x_nodes, x_points, radius, skip)
-            self.checks += 1
+            self.builds += 1
+            self.partial_builds += 1
+            self.rows_rebuilt += len(incomplete)
+            return True
+        self._set_reference(x_nodes, x_points, radius, skip)
+        self.checks += 1
         return False
 
     def _unreliable(self, x_nodes, x_points, skip) -> bool:
@@ -329,26 +350,31 @@ class NodalNeighbourhoods:
         return (len(x_nodes) != len(self._x_nodes) or len(x_points) != len(self._x_points)
                 or bool(np.any(self._unchecked & ~skip)))
 
-    def _within_bound(self, x_nodes, x_points, support_radius, skip) -> bool:
+    def _within_bound(self, x_nodes, x_points, support_radius, skip, bounds) -> bool:
         """Whether no node can have entered a support since the reference, by the smaller at
         each point of the global bound (the fastest node against the point) and the local one
-        (the nodes near it): :func:`displacement_exceeds`."""
+        (the nodes near it): :func:`displacement_exceeds`, which leaves each point's bound in
+        ``bounds`` where it is not. The bound's reach covers every reference radius, so that
+        it holds for every node a row may be said to hold."""
         needed = ~skip
         # what is left of each point's skin once the growth of its own support radius is paid for
         slack = self._radius - support_radius
-        reach = float(support_radius.max(where=needed, initial=0.0))
+        reach = float(max(support_radius.max(where=needed, initial=0.0),
+                          self._radius.max(where=needed, initial=0.0)))
         return displacement_exceeds(x_nodes, self._x_nodes, x_points, self._x_points, reach,
-                                    slack, points=needed, work=self._box_work) == 0
+                                    slack, points=needed, work=self._box_work,
+                                    bounds=bounds) == 0
 
-    def _incomplete(self, x_nodes, x_points, radius, skip) -> tuple[np.ndarray, CellList | None]:
-        """The points not skipped (np.intc, increasing) whose lists lack a node within
-        ``radius`` of them, and the cell list of the nodes that found them."""
-        if np.all(skip):
+    def _incomplete(self, x_nodes, x_points, radius, skip, check
+                    ) -> tuple[np.ndarray, CellList | None]:
+        """The points of ``check`` (not skipped; np.intc, increasing) whose lists lack a node
+        within ``radius`` of them, and the cell list of the nodes that found them."""
+        if np.all(skip) or not check.any():
             return np.zeros(0, dtype=np.intc), None
         cells = CellList(x_nodes, CELL_FRACTION * float(np.median(radius[~skip])))
-        visit = self._visit[~skip[self._visit]]  # the build's order: any order gives the counts
-        if len(visit) != np.count_nonzero(~skip):  # a point skipped at the build is needed
-            visit = cells.visiting_order(x_points, np.flatnonzero(~skip).astype(np.intc))
+        visit = self._visit[check[self._visit]]  # the build's order: any order gives the counts
+        if len(visit) != np.count_nonzero(check):  # a point skipped at the build is needed
+            visit = cells.visiting_order(x_points, np.flatnonzero(check).astype(np.intc))
         missing = count_missing(cells, x_points, x_nodes, radius, self.indptr, self.indices,
                                 visit, np.zeros(len(x_nodes), dtype=np.intc))
         return np.flatnonzero(missing).astype(np.intc), cells

@@ -35,6 +35,10 @@ def test_skin_never_misses_a_neighbour_under_random_motion(skin):
         exact = exact_neighbours(x_nodes, x_points, radius)
         have = listed(nb, m, n)
         assert not np.any(exact & ~have), "a node within the support radius is missing"
+        # what the next checks rely on: every row holds the nodes within its reference radius
+        # of the reference positions, a radius no smaller than its support
+        assert not np.any(exact_neighbours(nb._x_nodes, nb._x_points, nb._radius) & ~have)
+        assert np.all(nb._radius >= radius)
         full = exact_neighbours(x_nodes, x_points, radius * (1 + skin))
         if rebuilt and nb.builds - nb.partial_builds > before[0]:
             assert np.array_equal(have, full)  # a build lists exactly the nodes within support + skin
@@ -52,6 +56,34 @@ def test_skin_never_misses_a_neighbour_under_random_motion(skin):
     if skin > 0:  # the skin saved rebuilds, despite the large common translation: fewer rows
         # searched than 30 full builds would search (a partial build searches its rows only)
         assert (nb.builds - nb.partial_builds) * m + nb.rows_rebuilt < 30 * m
+        # and the exact checks search only the points past their bound's slack
+        assert 0 < nb.rows_checked < (nb.checks + nb.partial_builds) * m
+
+
+def test_exact_checks_search_only_the_points_a_moving_part_reaches(no_array_copies):
+    """Nodes and points of one block still, of another shearing fast, far apart: the checks
+    search the moving block's points (and those its bound cannot clear) only, the still block's
+    rows keep what their bound proves, and no node within a support is ever missing."""
+    x_nodes, x_points, left = two_blocks()
+    x_nodes[~left, 0] += 2.0
+    x_points[~left, 0] += 2.0
+    m = len(x_points)
+    radius = np.full(m, 0.15)
+    nb = NodalNeighbourhoods(skin=0.2)
+    nb.update(x_nodes, x_points, radius)
+    rng = np.random.default_rng(5)
+    node_left = np.arange(len(x_nodes)) < len(x_nodes) // 2
+    for _ in range(30):
+        x_nodes[~node_left] += rng.normal(scale=0.004, size=(np.sum(~node_left), 3))
+        x_points[~left] += rng.normal(scale=0.004, size=(np.sum(~left), 3))
+        with no_array_copies():
+            nb.update(x_nodes, x_points, radius)
+        have = listed(nb, m, len(x_nodes))
+        assert not np.any(exact_neighbours(x_nodes, x_points, radius) & ~have)
+        assert not np.any(exact_neighbours(nb._x_nodes, nb._x_points, nb._radius) & ~have)
+    searched = nb.checks + nb.partial_builds
+    assert searched > 0 and nb.builds - nb.partial_builds == 1
+    assert nb.rows_checked <= searched * np.sum(~left)  # never a still point
 
 
 def two_blocks(spacing=0.1, size=5):
@@ -166,6 +198,15 @@ def test_displacement_exceeds_counts_the_points_past_their_slack(seed, no_array_
     with no_array_copies():
         got = displacement_exceeds(x_targets, xt0, x, x0, reach, slack, targets, points)
     assert got == expected
+    bounds = np.full(m, -1.0)  # each point's bound: the smaller of the two
+    with no_array_copies():
+        assert displacement_exceeds(x_targets, xt0, x, x0, reach, slack, targets, points,
+                                    bounds=bounds) == expected
+    np.testing.assert_allclose(bounds[points], np.minimum(glob, local)[points], rtol=1e-13,
+                               atol=0)
+    assert np.all(bounds[~points] == -1.0)
+    with pytest.raises(ValueError, match="bounds"):
+        displacement_exceeds(x_targets, xt0, x, x0, reach, slack, bounds=np.zeros(m - 1))
     for threads in (1, 3):  # the same count whatever the number of threads
         with using_threads(threads):
             assert displacement_exceeds(x_targets, xt0, x, x0, reach, slack, targets,
