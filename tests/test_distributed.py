@@ -20,6 +20,7 @@ import csv
 import importlib.util
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -210,8 +211,9 @@ def test_no_rank_keeps_the_whole_body_once_it_has_its_share(tmp_path):
         f"                   '--out', {str(tmp_path / 'run')!r}]))\n")
     done = _run_script(2, script)
     assert done.returncode == 0, done.stderr
-    assert sorted(done.stdout.splitlines()[:2]) == ["rank 0: body alive False",
-                                                    "rank 1: body alive False"], done.stdout
+    # the ranks share one pipe, so their lines may interleave: each rank's report, wherever it is
+    reports = re.findall(r"rank (\d+): body alive (True|False)", done.stdout)
+    assert sorted(reports) == [("0", "False"), ("1", "False")], done.stdout
 
 
 @needs_mpi
