@@ -223,7 +223,7 @@ def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: 
     ``x_targets_reference``): the displacements are taken from the positions, and each point's
     bound is the smaller of the global one (the targets' largest displacement from their mean,
     plus the point's) and :func:`local_displacement_bound`'s (``fortran/neighbours.f90``,
-    displacement_exceeds: the same cells and boxes, nothing per point stored). 0 means that no
+    displacement_exceeds: the same cells and boxes). 0 means that no
     pair closer than ``reach`` now was farther than ``reach + slack`` at the references.
     ``work``: the boxes' arrays to reuse (:class:`BoxWork`; new ones where None). ``bounds``
     (M,) float64, optional: where the return is > 0, each of ``points``' bound (the smaller of
