@@ -192,12 +192,14 @@ def _bound_grid(low, high, reach: float, n: int, work: "BoxWork | None" = None):
 
 class BoxWork:
     """The boxes of :func:`displacement_exceeds` kept between its calls (the largest grid so
-    far, up to 2 x 48 B a target): a fresh pair of arrays, tens of MB on the cap, has its pages
-    faulted in and zeroed by the system, on one core, at every call."""
+    far, up to 2 x 48 B a target), with its targets' cells and its points' bounds: a fresh
+    array, tens of MB on the cap, has its pages faulted in and zeroed by the system, on one
+    core, at every call."""
 
     def __init__(self):
         self.lo = self.hi = np.empty((0, 3))
         self._cells = np.empty(0, dtype=np.intc)
+        self._bounds = np.empty(0)
 
     def boxes(self, ncell: int) -> tuple[np.ndarray, np.ndarray]:
         """C-contiguous (ncell, 3) views of the two work arrays."""
@@ -212,6 +214,13 @@ class BoxWork:
             self._cells = None
             self._cells = np.empty(n, dtype=np.intc)
         return self._cells[:n]
+
+    def bounds(self, m: int) -> np.ndarray:
+        """(m,) float64: each of m points' bound (the ``bounds`` of the kernel)."""
+        if len(self._bounds) < m:
+            self._bounds = None
+            self._bounds = np.empty(m)
+        return self._bounds[:m]
 
 
 def displacement_exceeds(x_targets, x_targets_reference, x, x_reference, reach: float, slack,
@@ -316,7 +325,7 @@ class NodalNeighbourhoods:
         if self._x_nodes is None or self._unreliable(x_nodes, x_points, skip):
             self._build(x_nodes, x_points, support_radius, skip)
             return True
-        bounds = np.empty(len(x_points))
+        bounds = self._box_work.bounds(len(x_points))
         if self._within_bound(x_nodes, x_points, support_radius, skip, bounds):
             return False
         needed = ~skip
