@@ -15,6 +15,12 @@ that on a shared machine both see the same load, and prints one table.
     python benchmarks/bench_cap.py make --resolution default --dir /tmp/cap20
     python benchmarks/bench_cap.py time --dir /tmp/cap20 --steps 40 --repeat 3
     python benchmarks/bench_cap.py compare --dir /tmp/cap20 --python OLD/bin/python NEW/bin/python
+    mpiexec -n 2 python benchmarks/bench_cap.py time --dir /tmp/cap20 --threads 1
+
+Under ``mpiexec`` ``time`` runs the steps on the ranks (every rank restores the checkpoint and
+keeps its share) and rank 0 prints, beside the rates of the whole body, each rank's payload of
+the steps' collectives per step (``mpi_payload_mb_per_step``) and peak memory; the digest is
+then that of rank 0's points and of every node.
 """
 
 from __future__ import annotations
@@ -75,27 +81,33 @@ def _transient_memory(sim, steps: int) -> float | None:
 def time_steps(args) -> list[dict]:
     from pyotm import config as configuration
     from pyotm.cases.cap import problem as cap_problem
+    from pyotm.distributed import Ranks
     from pyotm.output.checkpoint import load_checkpoint
     from pyotm.solver import Simulation
 
     out = Path(args.dir)
+    ranks = Ranks.of_launch()
     results = []
     for _ in range(args.repeat):
         config = configuration.validate(configuration.load_toml(out / "config.toml"))
         case = cap_problem.build(config)
-        sim = Simulation(case.problem, threads=args.threads)
+        sim = Simulation(case.problem, threads=args.threads, ranks=ranks)
         sim.restore(*load_checkpoint(out / "checkpoint.npz"))
         for _ in range(args.warm_up):  # the epsilon-lists, the history of the multipliers
             sim.step()
         sim.timings.clear()
+        payload0 = ranks.payload_bytes
         nb, eps = sim.neighbourhoods, getattr(case.problem.erosion, "neighbours", None)
         counts0 = (nb.builds, nb.checks, getattr(eps, "builds", 0), getattr(eps, "checks", 0))
         start = time.perf_counter()
         for _ in range(args.steps):
             sim.step()
         wall = time.perf_counter() - start
+        payload = (ranks.payload_bytes - payload0) / args.steps
         counts = (nb.builds, nb.checks, getattr(eps, "builds", 0), getattr(eps, "checks", 0))
-        m = len(sim.material_points)
+        if hasattr(sim, "whole_nodes"):
+            sim.whole_nodes()  # the digest reads every node
+        m = sim.n_points
         results.append({
             "points": m, "nodes": len(sim.nodes), "steps": args.steps, "wall_s": wall,
             "rate": m * args.steps / wall, "t_us": sim.time * 1e6,
@@ -109,6 +121,14 @@ def time_steps(args) -> list[dict]:
             "energies_J": [sim.internal_work, sim.eroded_energy, sim.discarded_kinetic_energy],
         })
         results[-1]["step_transient_mb"] = _transient_memory(sim, args.trace_steps)
+        if ranks.size > 1:
+            every = ranks.gather((payload / 1e6, results[-1]["peak_rss_mb"], wall))
+            if not ranks.is_root:
+                continue
+            results[-1].update(mpi_ranks=ranks.size,
+                               mpi_payload_mb_per_step=[e[0] for e in every],
+                               peak_rss_mb_per_rank=[e[1] for e in every],
+                               wall_s_per_rank=[e[2] for e in every])
         print(json.dumps(results[-1]), flush=True)
     return results
 

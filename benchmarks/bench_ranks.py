@@ -68,7 +68,7 @@ def main() -> None:
     args = parser.parse_args()
     variants = [(1, 1), (args.ranks, 1), (1, args.ranks)]
     walls = {v: [] for v in variants}
-    steps, payload, phases = {}, {}, {}
+    steps, payload, phases, memory = {}, {}, {}, {}
     with tempfile.TemporaryDirectory() as scratch:
         for repeat in range(args.repeat):
             for ranks, threads in variants:
@@ -78,6 +78,7 @@ def main() -> None:
                 steps[(ranks, threads)] = (summary["n_steps"], summary["n_material_points"])
                 payload[(ranks, threads)] = summary.get("mpi_payload_bytes_per_step")
                 phases[(ranks, threads)] = summary["phase_seconds"]  # the last repeat's
+                memory[(ranks, threads)] = summary.get("peak_rss_mb_per_rank")
     if len({s for s in steps.values()}) != 1:
         raise SystemExit(f"the variants took different steps: {steps}")
     n_steps, points = steps[variants[0]]
@@ -102,6 +103,10 @@ def main() -> None:
               + " | ".join(f"{phases[variant].get(n, 0.0):.1f}" for n in names) + " |")
     moved = payload[(args.ranks, 1)]
     print(f"collectives' payload per rank and step on {args.ranks} ranks: {moved / 1e6:.3f} MB")
+    for variant in variants:
+        peaks = memory[variant] or []
+        print(f"peak resident memory, {variant[0]} x {variant[1]}: "
+              + ", ".join(f"{mb:.0f}" for mb in peaks if mb is not None) + " MB per rank")
 
 
 if __name__ == "__main__":

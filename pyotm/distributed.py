@@ -1,5 +1,6 @@
-"""A run on several MPI ranks (mpi4py): the material points split between the ranks, the nodes
-on every rank (docs/parallel.md, "The distributed step").
+"""A run on several MPI ranks (mpi4py): the material points and the nodes split between the
+ranks, each rank exchanging its halos (docs/parallel.md, "The distributed step"; the ghost
+nodes: :mod:`pyotm.node_halo`).
 
 :class:`Ranks` is the communicator of a run: mpi4py's ``COMM_WORLD`` under ``mpiexec -n R``, or
 one rank without MPI, for which every operation is the identity, so that a one-rank run takes
@@ -170,13 +171,22 @@ class Partition:
 
     def __init__(self, ranks: Ranks, positions: np.ndarray, live: np.ndarray):
         check_ranks(ranks.size, int(np.count_nonzero(live)))
-        self._split(ranks, Bisection(positions, ranks.size, weights=live.astype(np.float64)).part)
+        self.bisection = Bisection(positions, ranks.size, weights=live.astype(np.float64))
+        self._split(ranks, self.bisection.part)
+
+    def node_owner(self, x_nodes: np.ndarray) -> np.ndarray:
+        """The rank (np.intc) that owns each of the nodes at ``x_nodes (N, 3)``: the part of the
+        bisection's cuts in which it lies, so a rank owns the nodes among its points."""
+        if getattr(self, "bisection", None) is None:
+            raise ValueError("node_owner: this partition was given its parts, not cut")
+        return self.bisection.parts_of(x_nodes)
 
     @classmethod
     def of_parts(cls, ranks: Ranks, part: np.ndarray) -> "Partition":
         """The partition in which rank ``part[p]`` owns point p (a split made elsewhere: the
         pieces of a checkpoint as the ranks read them)."""
         partition = cls.__new__(cls)
+        partition.bisection = None
         partition._split(ranks, np.asarray(part))
         return partition
 
@@ -302,9 +312,17 @@ class PointHalo:
     """The ghost material points of eq. (3) on this rank: the intact points of the other ranks
     that may lie within ``reach`` [m] of one of this rank's intact points, that is, within
     ``reach`` of the box that bounds them (a superset, exact: a point within ``reach`` of a
-    point in the box is within ``reach`` of the box). With ``reach`` the radius of the
-    epsilon-list (epsilon plus its skin) these are all the points that the rows of this rank's
-    points can hold, and all that the balls of eq. (3) and the list's displacement bound read.
+    point in the box is within ``reach`` of the box), where they are or where this rank holds
+    them. With ``reach`` the radius of the epsilon-list (epsilon plus its skin) these are all
+    the points that the rows of this rank's points can hold, and all that the balls of eq. (3),
+    the list's searches and its displacement bound can meet.
+
+    What a rank holds of a point that is neither its own nor a ghost is the value it was last
+    sent (or the whole body's, at the split): stale, and the owner knows it, so it also sends
+    a point whose held position has come within reach. A stale point thus lies beyond reach
+    both where it is and where it is held, and the epsilon-lists, built and checked on what a
+    rank holds, are exact without every point's position (the trap of a halo fixed at the
+    last build, docs/parallel.md).
 
     :meth:`exchange` sends them every step, positions and W, instead of every point of the body
     (``MPI_Alltoallv``; the boxes by ``MPI_Allgather``): what moves is the surface layer of
@@ -314,6 +332,8 @@ class PointHalo:
         self.partition = partition
         self.reach = float(reach)
         self.ghosts = np.zeros(0, dtype=np.intp)  # global ids of the last exchange's ghosts
+        self._whole = None  # this rank's points where every rank holds them (the split's)
+        self._held = {}  # rank -> where it holds this rank's points, once sent some
 
     def exchange(self, x: np.ndarray, energy_density: np.ndarray, intact: np.ndarray,
                  body: GlobalPoints) -> np.ndarray:
@@ -322,6 +342,8 @@ class PointHalo:
         the (M,) bool mask of the points whose values there are current (own and ghosts)."""
         partition = self.partition
         ranks, owned = partition.ranks, partition.owned
+        if self._whole is None:  # where every rank holds them: the body of the split
+            self._whole = np.array(body.x[owned], dtype=np.float64)
         body.x[owned], body.energy_density[owned] = x, energy_density
         current = partition.owned_mask.copy()
         if ranks.comm is None:
@@ -342,11 +364,19 @@ class PointHalo:
         inside = np.empty(len(live), dtype=np.intc)
         for r in range(size):  # in rank order: the order of the send buffer
             lo, hi = boxes[r, :3] - self.reach, boxes[r, 3:] + self.reach
-            if r == ranks.rank or not any_live or np.any(lo > hi) \
-                    or np.any(lo > box[3:]) or np.any(hi < box[:3]):
-                continue  # this rank, an empty one, or one whose reach misses all of ours
+            if r == ranks.rank or not any_live or np.any(lo > hi):
+                continue  # this rank, or an empty one (or no intact point of ours to send)
             _kernels.flagged_in_box(x.T, live, lo, hi, inside)
-            near = np.flatnonzero(inside)
+            wanted = inside != 0
+            held = self._held.get(r, self._whole)
+            _kernels.flagged_in_box(np.ascontiguousarray(held).T, live, lo, hi, inside)
+            wanted |= inside != 0
+            near = np.flatnonzero(wanted)
+            if not len(near):
+                continue
+            if r not in self._held:
+                self._held[r] = self._whole.copy()
+            self._held[r][near] = x[near]
             counts[r] = len(near)
             records.append(np.column_stack([owned[near].astype(np.float64), x[near],
                                             energy_density[near]]))
@@ -366,21 +396,3 @@ class PointHalo:
 
 def _starts(counts: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
-
-
-class ListCollective:
-    """What an epsilon-list split between the ranks needs of them (``EpsilonNeighbours.update``):
-    whether any rank must build or check its list (:meth:`any`), and then every point's current
-    position (:meth:`complete`), so that the reference positions of the list are those of every
-    point, ghost now or later."""
-
-    def __init__(self, partition: Partition, local_x: np.ndarray):
-        self.partition, self.local_x = partition, local_x
-
-    def any(self, flag: bool) -> bool:
-        flags = np.array([int(flag)], dtype=np.intc)
-        self.partition.ranks.any_to_all(flags)
-        return bool(flags[0])
-
-    def complete(self, x: np.ndarray) -> None:
-        self.partition.gather_all(self.local_x, x)

@@ -191,6 +191,14 @@ class FacetPressure:
             forces[failed[self.owners]] = 0.0
         f += self.nodal_shares(forces, len(f))
 
+    def loaded_facets(self, failed=None) -> np.ndarray:
+        """(k, 3) the facets that :meth:`add_nodal_forces` loads for the erosion mask
+        ``failed``: the nodes whose positions the force at each of their vertices reads (a
+        distributed run makes them current on the owner of every vertex)."""
+        if failed is None or self.owners is None:
+            return self.facets
+        return self.facets[~np.asarray(failed)[self.owners]]
+
     def nodal_shares(self, forces: np.ndarray, n: int) -> np.ndarray:
         """(n, 3) the facets' ``forces`` (K, 3) shared by their vertices, 1/3 each: at every
         node, the sum of its facets' (1/3) f in the order of the facets."""

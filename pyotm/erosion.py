@@ -154,7 +154,7 @@ class EpsilonNeighbours:
             self._listing_others = cached = (self.indices, rows, others)
         return cached[2]
 
-    def update(self, x: np.ndarray, intact=None, needed=None, rows=None, collective=None
+    def update(self, x: np.ndarray, intact=None, needed=None, rows=None
                ) -> tuple[np.ndarray, np.ndarray]:
         """CSR candidate list (indptr (M+1,), indices (nnz,), np.intc) valid at positions ``x``.
 
@@ -167,12 +167,11 @@ class EpsilonNeighbours:
         reference after an exact check or a build, are complete for every intact point.
         ``rows`` (M,) bool, optional: the list holds the rows of these points only (a rank's
         own in a distributed run), the others are empty; their targets are still every intact
-        point. A call with other ``rows`` than the list's builds it again.
-        ``collective`` (:class:`pyotm.distributed.ListCollective`), optional, in a distributed
-        run: ``x`` is current only at the ``intact`` points (this rank's and its ghosts'; the
-        others count as failed here); before any rank builds or checks its list, every rank
-        makes the whole of ``x`` current (``collective.complete``), so that the reference
-        positions are every point's, as the bound of a point that becomes a ghost later needs.
+        point. A call with other ``rows`` than the list's builds it again. In a distributed
+        run ``x`` is what a rank holds: current at the ``intact`` points (its own and its
+        ghosts'; the others count as failed), and where it is stale, beyond the list's reach
+        of every row (:class:`pyotm.distributed.PointHalo`), so the list and its bound are
+        exact on it alone.
         """
         x = _positions("x", x)
         intact = np.ones(len(x), dtype=bool) if intact is None else np.asarray(intact, dtype=bool)
@@ -182,8 +181,6 @@ class EpsilonNeighbours:
         build = (self._x_reference is None or self._x_reference.shape != x.shape
                  or not _same_rows(self._rows, rows))
         check = not build and not self._within_bound(x, intact, needed)
-        if collective is not None and collective.any(build or check):
-            collective.complete(x)
         if build:
             self._build(x, intact, rows)
         elif check:
@@ -403,14 +400,13 @@ class Eigenerosion:
 
     def energy_release_rate(self, x, mass, energy_density, failed,
                             threads: int | None = None, only_within_reach: bool = False,
-                            owned=None, collective=None) -> np.ndarray:
+                            owned=None) -> np.ndarray:
         """G (M,) [J/m^2] of eq. (3) at positions ``x``, via the reusable neighbour list; with
         ``only_within_reach``, at the points that can reach G_c (:func:`within_reach`) only,
         and zero at the others (whose G is below G_c); ``last_evaluated`` holds which.
         ``owned`` (M,) bool, optional, with ``only_within_reach``: G only at these points (a
-        rank's own in a distributed run, whose others' G other ranks evaluate); ``collective``:
-        see :meth:`EpsilonNeighbours.update` (``failed`` then marks the points whose values
-        are not current here, too)."""
+        rank's own in a distributed run, whose others' G other ranks evaluate; ``failed`` then
+        marks the points whose values are not current here, too)."""
         failed = _per_point("failed", failed, len(mass), np.bool_)
         nb = self.neighbours
         level = self.critical_energy_release_rate / (self.C * self.epsilon)
@@ -423,8 +419,7 @@ class Eigenerosion:
             needed = np.zeros(len(mass), dtype=bool)
             needed[points] = True
         old = nb.indices
-        indptr, indices = nb.update(x, ~failed, needed, owned if only_within_reach else None,
-                                    collective)
+        indptr, indices = nb.update(x, ~failed, needed, owned if only_within_reach else None)
         if nb.checked_list is not indices:  # a new list: check it once
             _rate_arguments(x, mass, energy_density, failed, indptr, indices, self.C,
                             self.epsilon)
@@ -440,19 +435,18 @@ class Eigenerosion:
         return _rates(x, mass, energy_density, failed, indptr, indices, self.C, self.epsilon,
                       threads, points)
 
-    def update(self, material_points, threads: int | None = None, owned=None,
-               collective=None) -> np.ndarray:
+    def update(self, material_points, threads: int | None = None, owned=None) -> np.ndarray:
         """Indices (sorted) of the intact points with G >= G_c (eq. 5), all evaluated on the
         same state; the caller fails them (``Simulation.fail``). G is evaluated only where it
         can reach G_c (:func:`within_reach`: the same failures as everywhere, at the cost of
         the points near the hot ones), and among the ``owned`` points (M,) bool where given;
         ``last_energy_release_rate`` keeps it, zero at the points not evaluated
         (``last_evaluated`` false). ``material_points``: anything with the arrays ``x``,
-        ``mass``, ``energy_density`` and ``failed`` of every point (``collective``: see
+        ``mass``, ``energy_density`` and ``failed`` of every point (see
         :meth:`energy_release_rate`)."""
         mp = material_points
         g = self.energy_release_rate(mp.x, mp.mass, mp.energy_density, mp.failed, threads,
-                                     only_within_reach=True, owned=owned, collective=collective)
+                                     only_within_reach=True, owned=owned)
         self.last_energy_release_rate = g
         return np.flatnonzero(~mp.failed & (g >= self.critical_energy_release_rate))
 

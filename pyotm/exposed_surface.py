@@ -146,13 +146,19 @@ class ExposedSurfacePressure(FacetPressure):
     def add_nodal_forces(self, t: float, x: np.ndarray, f: np.ndarray, failed=None) -> None:
         """Add the nodal forces at time ``t`` [s], positions ``x`` (N, 3) [m] to ``f`` (N, 3) [N]
         in place, for the erosion mask ``failed`` (M,) bool (None: nothing eroded)."""
+        self.loaded_facets(failed)
+        super().add_nodal_forces(t, x, f)
+
+    def loaded_facets(self, failed=None) -> np.ndarray:
+        """(k, 3) the faces loaded for the erosion mask ``failed`` (None: nothing eroded),
+        made the facets of the pressure."""
         failed = np.zeros(self.n_tets, dtype=bool) if failed is None else np.asarray(failed, bool)
         if failed.shape != (self.n_tets,):
             raise ValueError(f"failed must have shape ({self.n_tets},), got {failed.shape}")
         if not np.array_equal(failed, self._failed):
             self._failed = failed.copy()
             self._set_facets(self.faces[self.loaded_faces(failed)], self._reference_x)
-        super().add_nodal_forces(t, x, f)
+        return self.facets
 
 
 def _face_neighbours(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

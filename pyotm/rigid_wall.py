@@ -43,16 +43,33 @@ class RigidWall:
         """Signed distance of the points ``x`` (N,3) from the plane [m], > 0 on the body's side."""
         return x @ self.normal - self.offset
 
-    def constrain(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray, dt: float) -> None:
+    def constrain(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray, dt: float,
+                  owned=None) -> None:
         """Make the velocities ``v`` (N,3) of the step ``dt`` [s] from the positions ``x`` keep
-        every node on the body's side of the plane (in place); book the impulse."""
+        every node on the body's side of the plane (in place); book the impulse of the nodes
+        ``owned`` (N,) bool (None: all; a rank of a distributed run books its own nodes', and
+        :meth:`sum_over_ranks` adds the ranks')."""
         vn = v @ self.normal
         floor = -self.gap(x) / dt
         hit = np.flatnonzero(vn < floor)
         dv = floor[hit] - vn[hit]
         v[hit] += dv[:, None] * self.normal
+        if owned is not None:
+            keep = owned[hit]
+            hit, dv = hit[keep], dv[keep]
         m = mass[hit]
-        self.step_impulse = float(np.sum(m * dv)) * self.normal
+        self._step_normal_impulse = float(np.sum(m * dv))
+        self.step_impulse = self._step_normal_impulse * self.normal
         self.impulse = self.impulse + self.step_impulse
         self.force = self.step_impulse / dt
         self.contacts = len(hit)
+        self._dt = dt
+
+    def sum_over_ranks(self, ranks) -> None:
+        """The impulse, force and contacts of the last step summed over the ``ranks`` (each
+        booked its own nodes'), the same on every rank."""
+        normal_impulse, contacts = ranks.sums(self._step_normal_impulse, float(self.contacts))
+        self.impulse = self.impulse - self.step_impulse + normal_impulse * self.normal
+        self.step_impulse = normal_impulse * self.normal
+        self.force = self.step_impulse / self._dt
+        self.contacts = int(contacts)

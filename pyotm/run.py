@@ -578,6 +578,7 @@ def _write_frame(sim: Simulation, case, frames: FrameWriter, velocity=None,
     process's last frame, written after the shape functions were released, is that of
     ``material_points``, with their ``velocity (M, 3)``."""
     mp = sim.material_points if material_points is None else material_points
+    sim.whole_nodes()  # rank 0 writes every node
     if velocity is None:
         velocity = _point_velocity(sim)
     fields = material_point_fields(mp, velocity=velocity)
@@ -593,6 +594,7 @@ def _checkpoint(sim: Simulation, run_dir: Path, accounting: RunAccounting, confi
     it), rank 0 the nodes, the scalars and the manifest; one process ``checkpoint.npz``. Each
     form removes the other's (the run was resumed on another number of ranks)."""
     record = {"config": config, **accounting.totals()}
+    sim.whole_nodes()  # rank 0 saves every node
     mp = sim.material_points
     state = {"nodes": sim.nodes, "material_points": mp, "time": sim.time,
              "step": sim.step_count, "extra": {**sim.solver_state(), RUN_RECORD: record}}

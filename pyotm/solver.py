@@ -18,11 +18,12 @@ import numpy as np
 
 from . import _kernels, assembly, maxent
 from ._threads import limited_blas, using_threads
-from .distributed import (GlobalPoints, ListCollective, Partition, PointHalo, Ranks,
+from .distributed import (GlobalPoints, Partition, PointHalo, Ranks,
                           moved_points, owned_points)
 from .erosion import unconnected_failed
 from .errors import SimulationError
 from .neighbours import NodalNeighbourhoods
+from .node_halo import NodeHalo
 from .state import PARTIAL_SUMS, MaterialPoints, Nodes, SolverState
 
 
@@ -45,6 +46,13 @@ BUFFER_HEADROOM = 0.1
 #: while the drive deforms the shell, and a row that is too short costs the whole update again
 #: (docs/maxent.md, "Compact rows")
 CAPACITY_SLACK = 8
+
+#: the ghost nodes of a distributed run are sent within the Verlet radius of the lists, this
+#: fraction larger, and the step's largest nodal motion of the box of a rank's live points
+#: (:meth:`Simulation._forward_nodes`): room for the supports to grow with the stretch of the
+#: step (lines 4-5), before the nodal lists search them (line 9); where they grew more, a
+#: second forward brings the nodes the search reaches
+SUPPORT_GROWTH_MARGIN = 0.05
 
 #: Newton on log Z (max-ent) starts at each point from the polynomial of this degree in time
 #: through its last multipliers (0: the last multipliers themselves; ``extrapolation_weights``):
@@ -75,10 +83,14 @@ class Problem:
     conditions are the ``fixed`` / ``prescribed_velocity`` arrays of ``nodes``.
     material : a constitutive model (``pyotm.material`` protocol).
     tractions : objects with ``add_nodal_forces(t, x_nodes, f_nodes, failed)`` adding nodal
-    forces (e.g. a facet pressure; ``failed``: the erosion mask of the material points).
+    forces (e.g. a facet pressure; ``failed``: the erosion mask of the material points), and
+    optionally ``loaded_facets(failed)``, the (k, 3) node ids whose positions those forces
+    read (a distributed run then makes only those current where needed, not every node).
     erosion : optional eigenerosion model (Algorithm 1, lines 7-8).
-    constraints : objects with ``constrain(x_nodes, v_nodes, mass_nodes, dt)`` that change the
-    nodal velocities of the step in place before the nodes move (e.g. ``pyotm.rigid_wall``).
+    constraints : objects with ``constrain(x_nodes, v_nodes, mass_nodes, dt, owned=None)`` that
+    change the nodal velocities of the step in place before the nodes move (e.g.
+    ``pyotm.rigid_wall``), node by node; ``owned`` (N,) bool: the nodes whose reactions this
+    rank books, and an optional ``sum_over_ranks(ranks)`` adds the ranks' reactions.
     gamma, tol0 : max-ent locality ``beta = gamma / h^2`` and support cut-off (pyotm.maxent).
     support : shape of the max-ent supports of the intact points: ``"isotropic"`` (a ball of
         radius proportional to ``h_p``) or ``"deformed"`` (the ellipsoid that the point's
@@ -144,7 +156,8 @@ class Simulation:
         self.ranks = Ranks() if ranks is None else ranks
         self.n_points = len(problem.material_points)  # of the whole body, on every rank
         # a distributed run's (_distribute)
-        self.partition = self.global_points = self.point_halo = None
+        self.partition = self.global_points = self.point_halo = self.node_halo = None
+        self._node_reach = 0.0  # the reach of the last forward of the ghost nodes [m]
         if self.ranks.size > 1:
             self._distribute(problem.material_points)
         self.material_points = mp = problem.material_points
@@ -167,6 +180,7 @@ class Simulation:
         self._assembly_work = assembly.assembly_work(len(self.nodes.x))
         self._intact = np.empty(len(self.nodes.x))  # intact points on each node (line 1)
         self._intact_of = None  # the shape functions and failed flags _intact counted with
+        self._touched = None  # the shape functions and the nodes their rows touched (line 1)
         self._support_size = None  # no support known yet: the first rows are the Verlet lists'
         self.update_neighbourhoods()
         self.update_shape_functions(recompute=True)
@@ -185,17 +199,21 @@ class Simulation:
     def _distribute(self, body: MaterialPoints) -> None:
         """Keep the points of ``body`` that this rank owns (:class:`~pyotm.distributed.Partition`,
         balanced by the live points) as the problem's material points, and what eq. (3) reads
-        of all of them (:class:`~pyotm.distributed.GlobalPoints`). The nodes stay whole."""
+        of all of them (:class:`~pyotm.distributed.GlobalPoints`); the nodes are owned by the
+        same cuts (:meth:`_adopt`)."""
         partition = Partition(self.ranks, body.x, ~body.discarded)
         self._adopt(partition, GlobalPoints.of(body), owned_points(body, partition.owned))
 
     def _adopt(self, partition: Partition, body: GlobalPoints, owned: MaterialPoints) -> None:
         """Make ``partition`` the split of the points, ``body`` what eq. (3) reads of all of them
-        and ``owned`` this rank's points (the problem's material points)."""
+        and ``owned`` this rank's points (the problem's material points); the nodes, whole on
+        every rank here, are split by the same cuts (:class:`~pyotm.node_halo.NodeHalo`)."""
         self.partition, self.global_points = partition, body
         erosion = self.problem.erosion
         reach = 0.0 if erosion is None else erosion.epsilon + erosion.neighbours.skin
         self.point_halo = PointHalo(partition, reach)
+        self.node_halo = NodeHalo(self.ranks, partition.node_owner(self.nodes.x))
+        self.node_halo.reset(self.nodes.x)
         self.problem.material_points = owned
 
     def rebalance(self, imbalance: float) -> bool:
@@ -214,6 +232,7 @@ class Simulation:
         live = self.ranks.concatenate(np.array([np.count_nonzero(~self.discarded)]))
         if not live.max() > (1.0 + imbalance) * live.mean():
             return False
+        self.whole_nodes()  # the new split owns them by its own cuts
         state = self.solver_state()
         self._release_rows()  # this rank's: the restore makes those of its new points
         self.rebalanced_points += self._redistribute(self.partition, self.material_points)
@@ -252,13 +271,95 @@ class Simulation:
         return self.global_points.failed if self.distributed else self.material_points.failed
 
     def _sum_nodal(self, mass: np.ndarray, force: np.ndarray) -> None:
-        """The nodal mass and force lumped by every rank's points, in place on every rank."""
+        """The nodal mass and force lumped by every rank's points, in place at the nodes this
+        rank owns (the reverse exchange of the ghost nodes: each rank's partials at the nodes
+        its points touch, added by the owners in rank order)."""
         if not self.distributed:
             return
-        packed = np.empty((len(mass), 4))
-        packed[:, 0], packed[:, 1:] = mass, force
-        self.ranks.sum_to_all(packed)
-        mass[...], force[...] = packed[:, 0], packed[:, 1:]
+        touched = (mass != 0.0) | np.any(force != 0.0, axis=1)
+        self._touched = (self.shape, touched)  # the nodes of this rank's rows (_live_at_touched)
+        self.node_halo.sum_to_owners(touched, mass, force)
+
+    def _live_at_touched(self, live: np.ndarray) -> None:
+        """The discard test's live nodes (np.intc 0/1, in place) of every rank's points, at the
+        nodes this rank's rows hold (the only ones its test reads): an or, exact."""
+        shape = self.shape
+        touched = getattr(self, "_touched", None)
+        if touched is None or touched[0] is not shape:  # the rows are not line 1's
+            touched = np.zeros(len(self.nodes), dtype=bool)
+            touched[shape.indices[shape.values != 0.0]] = True
+        else:
+            touched = touched[1]
+        count = live.astype(np.float64)
+        self.node_halo.sum_at_touched(touched, count)
+        live[...] = count > 0.0
+
+    def owns_nodes(self, ids: np.ndarray) -> np.ndarray:
+        """(len(ids),) bool: which of the nodes ``ids`` this rank owns (moves and books; all of
+        them in one process)."""
+        if not self.distributed:
+            return np.ones(len(ids), dtype=bool)
+        return self.node_halo.owned_mask[ids]
+
+    def whole_nodes(self) -> None:
+        """Make every node's state current on every rank (each rank holds its own and its
+        ghosts' between steps): before a frame, a checkpoint, a re-balance, or an observer that
+        reads every node. Every rank calls it; nothing changes in one process. It changes no
+        result: a node a rank held stale lies beyond the reach of its points."""
+        if not self.distributed:
+            return
+        nodes, halo = self.nodes, self.node_halo
+        for values in (nodes.x, nodes.v, nodes.mass, nodes.force_external,
+                       nodes.displacement_previous):
+            halo.gather_owned(values)
+        halo.reset(nodes.x)
+
+    def _forward_nodes(self, x_points: np.ndarray, reach: float) -> None:
+        """The forward exchange of the ghost nodes: the positions and velocities of the nodes
+        that may lie within ``reach`` of the box of this rank's live points
+        ``x_points``, from their owners (:meth:`~pyotm.node_halo.NodeHalo.forward`)."""
+        nodes = self.nodes
+        self.node_halo.forward(x_points, ~self.discarded, nodes.x, nodes.v, reach=reach)
+        self._node_reach = reach
+
+    def _verlet_reach(self) -> float:
+        """The largest Verlet radius of the nodal lists of this rank's live points [m]."""
+        live = ~self.discarded
+        if not live.any():
+            return 0.0
+        return (1.0 + self.problem.skin) * float(np.max(self.support_radius()[live]))
+
+    def _largest(self, *values: float) -> tuple[float, ...]:
+        """The largest of each of ``values`` over the ranks (exact)."""
+        every = self.ranks.concatenate(np.array(values, dtype=np.float64))
+        return tuple(float(v) for v in every.reshape(-1, len(values)).max(axis=0))
+
+    def _loaded_facet_vertices(self) -> bool:
+        """Make current, on the owner of every vertex of a loaded facet, the other vertices of
+        that facet (the force at a vertex reads them); False where a traction does not say which
+        facets it loads (``loaded_facets``): then every node is made current."""
+        halo, failed = self.node_halo, self._failed_everywhere()
+        facets = []
+        for traction in self.problem.tractions:
+            if not hasattr(traction, "loaded_facets"):
+                return False
+            facets.append(np.asarray(traction.loaded_facets(failed)).reshape(-1, 3))
+        if not facets:
+            return True
+        facets = np.concatenate(facets)
+        owner, me = halo.owner[facets], self.ranks.rank
+        extra = {}
+        for i in range(3):
+            for j in range(3):
+                pair = (owner[:, i] == me) & (owner[:, j] != me) if i != j else None
+                if pair is None or not pair.any():
+                    continue
+                for r in np.unique(owner[pair, j]):
+                    ids = facets[pair & (owner[:, j] == r), i]
+                    extra[int(r)] = np.union1d(extra.get(int(r), ids), ids)
+        nodes = self.nodes
+        halo.forward(np.empty((0, 3)), np.zeros(0, dtype=bool), nodes.x, extra=extra)
+        return True
 
     # ---------------------------------------------------------------- the state's scalars
     # (SolverState; the per-node and per-point state lives in Nodes and MaterialPoints)
@@ -331,8 +432,12 @@ class Simulation:
             external = nodes.force_external
             self._force_external_previous[...] = external
             external.fill(0.0)
+            if self.distributed and self.problem.tractions and not self._loaded_facet_vertices():
+                self.whole_nodes()
             for traction in self.problem.tractions:
                 traction.add_nodal_forces(self.time, nodes.x, external, self._failed_everywhere())
+            if self.distributed:  # the owners' loads only
+                external[~self.node_halo.owned_mask] = 0.0
             has_mass = nodes.mass > 0
             external[~has_mass] = 0.0  # a node without mass carries no load
             self._spread_light_loads(mass_weight)
@@ -356,15 +461,21 @@ class Simulation:
         ``f_b += sum_p (N_a(x_p) m_p / m_a) N_b(x_p) f_a``, which keeps the total force (the
         shape functions sum to one). Where no node is too light nothing changes."""
         f, mass = self.nodes.force_external, self.nodes.mass
-        loaded = np.flatnonzero(np.any(f != 0.0, axis=1))
-        if not len(loaded):
+        loaded = np.flatnonzero(np.any(f != 0.0, axis=1))  # a distributed run's: its own
+        loaded_mass = self.ranks.concatenate(mass[loaded])
+        if not len(loaded_mass):
             return
-        light = loaded[mass[loaded] < LIGHT_NODE_FRACTION * np.median(mass[loaded])]
+        light = loaded[mass[loaded] < LIGHT_NODE_FRACTION * np.median(loaded_mass)]
+        moved = f[light].copy()
+        f[light] = 0.0
+        if self.distributed:  # every rank's light nodes and loads, in the order of their ids
+            parts = self.ranks.allgather((light, moved))
+            light = np.concatenate([part[0] for part in parts])
+            order = np.argsort(light, kind="stable")
+            light, moved = light[order], np.concatenate([part[1] for part in parts])[order]
         if not len(light):
             return
         shape = self.shape
-        moved = f[light].copy()
-        f[light] = 0.0
         # the CSR entries on the light nodes, and their points (one pass over the rows)
         on_light = np.flatnonzero(np.isin(shape.indices, light))
         on_rows = np.searchsorted(shape.indptr, on_light, side="right") - 1
@@ -416,31 +527,55 @@ class Simulation:
                 # at the mean of the velocities before and after it; booked with the tractions'
                 # (recorded at the next step, as theirs). Zero for a component held at rest,
                 # the holding force times the motion for a steady one, 1/2 m v^2 for a jump.
-                mass = np.broadcast_to(nodes.mass[:, None], v.shape)[held]
-                prescribed = nodes.prescribed_velocity[held]
-                self.external_work += 0.5 * float(np.sum(
-                    mass * (prescribed - v[held]) * (prescribed + nodes.v[held])))
+                # (A distributed run's ranks each book their own nodes'.)
+                booked = held if not self.distributed else \
+                    held & self.node_halo.owned_mask[:, None]
+                mass = np.broadcast_to(nodes.mass[:, None], v.shape)[booked]
+                prescribed = nodes.prescribed_velocity[booked]
+                (work,) = self.ranks.sums(0.5 * float(np.sum(
+                    mass * (prescribed - v[booked]) * (prescribed + nodes.v[booked]))))
+                self.external_work += work
             v[held] = nodes.prescribed_velocity[held]
+            owned = None if not self.distributed else self.node_halo.owned_mask
             for constraint in self.problem.constraints:
-                constraint.constrain(nodes.x, v, nodes.mass, dt)
+                if owned is None:
+                    constraint.constrain(nodes.x, v, nodes.mass, dt)
+                else:  # each rank books the reactions of its own nodes, then they are added
+                    constraint.constrain(nodes.x, v, nodes.mass, dt, owned=owned)
+                    if hasattr(constraint, "sum_over_ranks"):
+                        constraint.sum_over_ranks(self.ranks)
+            if owned is not None:  # only the owners move their nodes; the ghosts come from them
+                v[~owned] = nodes.v[~owned]
             displacement = dt * v
+            if owned is not None:
+                displacement[~owned] = 0.0
             nodes.x += displacement
             nodes.v = v
             nodes.displacement_previous[...] = displacement
+            if owned is not None:
+                step = np.sqrt(np.max(np.sum(displacement**2, axis=1), initial=0.0))
+                verlet, motion = self._largest(self._verlet_reach(), step)
+                self._forward_nodes(self.material_points.x,
+                                    (1.0 + SUPPORT_GROWTH_MARGIN) * verlet + motion)
+                self._node_reach = (1.0 + SUPPORT_GROWTH_MARGIN) * verlet  # what line 9 may use
 
     def _record_energies(self) -> None:
         """Energy balance at ``t_k``: trapezoidal work of the tractions over the last interval
         (and the work of the prescribed velocities, booked by :meth:`update_nodes`)."""
-        nodes = self.nodes
-        self.external_work += 0.5 * float(np.sum((nodes.force_external + self._force_external_previous)
-                                                 * nodes.displacement_previous))
-        v_now = self.nodes.v + 0.5 * self.state.dt_previous * self.acceleration
-        # the points' accounts are each rank's share (the nodes' are whole on every rank)
-        internal, internal_work, discarded_kinetic = self.ranks.sums(
-            self.internal_energy(), self.internal_work, self.discarded_kinetic_energy)
+        nodes, at = self.nodes, self._own_nodes()
+        traction_work = 0.5 * float(np.sum((nodes.force_external[at]
+                                            + self._force_external_previous[at])
+                                           * nodes.displacement_previous[at]))
+        v_now = nodes.v[at] + 0.5 * self.state.dt_previous * self.acceleration[at]
+        kinetic = 0.5 * float(np.sum(nodes.mass[at] * np.sum(v_now**2, axis=1)))
+        # the accounts are each rank's share: its points' and its own nodes'
+        internal, internal_work, discarded_kinetic, kinetic, traction_work = self.ranks.sums(
+            self.internal_energy(), self.internal_work, self.discarded_kinetic_energy,
+            kinetic, traction_work)
+        self.external_work += traction_work
         self.energies = {
             "time": self.time,
-            "kinetic": 0.5 * float(np.sum(self.nodes.mass * np.sum(v_now**2, axis=1))),
+            "kinetic": kinetic,
             "internal": internal,
             "internal_work": internal_work,
             "discarded_kinetic": discarded_kinetic,
@@ -508,7 +643,7 @@ class Simulation:
             assembly.nodal_mass_and_force(shape, np.where(live, weight, 0.0), zero, mp.stress,
                                           row, unused, self._assembly_work)
         if self.distributed:  # a node's volumes come from the points of every rank
-            self.ranks.sum_to_all(lumped)
+            self.node_halo.sum_at_touched((lumped[0] != 0.0) | (lumped[1] != 0.0), *lumped)
         ratio = np.divide(lumped[0], lumped[1], out=np.ones(len(nodes.x)), where=lumped[1] > 0)
         psi_node, p_node = self.material.volumetric(ratio)
         nodal = np.zeros_like(nodes.x)
@@ -533,8 +668,7 @@ class Simulation:
             seen = GlobalPoints(x=body.x, mass=body.mass, energy_density=body.energy_density,
                                 failed=body.failed | ~current)
             newly = self.problem.erosion.update(seen, threads=self.threads,
-                                                owned=partition.owned_mask,
-                                                collective=ListCollective(partition, mp.x))
+                                                owned=partition.owned_mask)
             body.failed[self.ranks.concatenate(newly)] = True
             self.fail(partition.local_of(newly))
 
@@ -556,7 +690,7 @@ class Simulation:
         shape = self.shape
         self._discard(unconnected_failed(shape.indptr, shape.indices, mp.failed, self.discarded,
                                          shape.values, len(self.nodes),
-                                         self.ranks.any_to_all if self.distributed else None,
+                                         self._live_at_touched if self.distributed else None,
                                          live=self._counted_live_nodes(shape)))
 
     def _counted_live_nodes(self, shape) -> np.ndarray | None:
@@ -593,6 +727,10 @@ class Simulation:
             mp = self.material_points
             np.multiply(mp.spacing0, mp.stretch_max, out=mp.spacing, where=~mp.failed)
             self._critical_length = mp.length0 * mp.stretch_min
+            if self.distributed and self._dt > 0.0:  # in a step: the ghosts are the forward's
+                (verlet,) = self._largest(self._verlet_reach())
+                if verlet > self._node_reach:  # the supports grew past the forward's margin
+                    self._forward_nodes(mp.x, verlet)
             self._release_shape()
             self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius(),
                                        skip=self.discarded)
@@ -607,7 +745,7 @@ class Simulation:
         at_risk = np.flatnonzero(mp.failed & ~self.discarded).astype(np.intc)
         self._lumped = at_risk, self._lumped_speed_squared(shape, at_risk)
         self._lam_last = None if shape is None else shape.lam
-        self.shape = self._intact_of = None  # the count of line 1 held them too
+        self.shape = self._intact_of = self._touched = None  # line 1's held them too
 
     def update_shape_functions(self, recompute: bool = False) -> None:
         """Lines 10-11: max-ent shape functions and gradients at the new positions.
@@ -806,11 +944,22 @@ class Simulation:
         mp = self.material_points
         return float(np.sum(mp.volume0 * mp.energy_density))
 
+    def _own_nodes(self):
+        """The rows of the nodes this rank books (a slice of all in one process)."""
+        return slice(None) if not self.distributed else self.node_halo.owned
+
     def linear_momentum(self) -> np.ndarray:
-        return np.sum(self.nodes.mass[:, None] * self.nodes.v, axis=0)
+        """``sum_a m_a v_a`` [kg m/s] over every rank's nodes. Every rank calls it."""
+        at = self._own_nodes()
+        return np.array(self.ranks.sums(*np.sum(self.nodes.mass[at, None] * self.nodes.v[at],
+                                                axis=0)))
 
     def angular_momentum(self) -> np.ndarray:
-        return np.sum(np.cross(self.nodes.x, self.nodes.mass[:, None] * self.nodes.v), axis=0)
+        """``sum_a x_a x m_a v_a`` [kg m^2/s] over every rank's nodes. Every rank calls it."""
+        at = self._own_nodes()
+        nodes = self.nodes
+        return np.array(self.ranks.sums(*np.sum(np.cross(nodes.x[at], nodes.mass[at, None]
+                                                         * nodes.v[at]), axis=0)))
 
     # ---------------------------------------------------------------- checkpoint and restart
     def solver_state(self) -> dict:
@@ -897,7 +1046,7 @@ class Simulation:
         buffers and warm-start copies, the nodal lists."""
         self.shape = None
         self._buffers = self._point_buffers = None
-        self._metric = self._lam_last = self._lumped = self._intact_of = None
+        self._metric = self._lam_last = self._lumped = self._intact_of = self._touched = None
         self._support_size = None
         self.neighbourhoods.release()
 

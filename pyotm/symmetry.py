@@ -25,10 +25,21 @@ class SymmetryPlane:
         self.nodes = np.asarray(nodes, dtype=np.intp).reshape(-1)
         self.impulse = np.zeros(3)  # total reaction impulse on the body [N s]
 
-    def constrain(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray, dt: float) -> None:
+    def constrain(self, x: np.ndarray, v: np.ndarray, mass: np.ndarray, dt: float,
+                  owned=None) -> None:
         """Remove the normal component of the step's velocity ``v`` (N, 3) of the plane's nodes
-        (in place) and book the impulse that takes."""
+        (in place) and book the impulse that takes at the nodes ``owned`` (N,) bool (None:
+        all; :meth:`sum_over_ranks` adds the ranks')."""
         a = self.nodes
         vn = v[a] @ self.normal
         v[a] -= vn[:, None] * self.normal
-        self.impulse = self.impulse - float(np.sum(mass[a] * vn)) * self.normal
+        booked = a if owned is None else a[owned[a]]
+        booked_vn = vn if owned is None else vn[owned[a]]
+        self._step_normal_impulse = -float(np.sum(mass[booked] * booked_vn))
+        self.impulse = self.impulse + self._step_normal_impulse * self.normal
+
+    def sum_over_ranks(self, ranks) -> None:
+        """The impulse of the last step summed over the ``ranks`` (each booked its own nodes')."""
+        (total,) = ranks.sums(self._step_normal_impulse)
+        self.impulse = self.impulse + (total - self._step_normal_impulse) * self.normal
+        self._step_normal_impulse = total

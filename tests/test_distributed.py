@@ -391,6 +391,99 @@ def test_the_ghosts_are_every_intact_point_within_reach_with_current_values(tmp_
     assert done.stdout.count("halo ok") == ranks, done.stdout
 
 
+@needs_mpi
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_point_held_stale_lies_beyond_reach_where_it_is_and_where_it_is_held(tmp_path, ranks):
+    """PointHalo.exchange over steps of random motion (every step a fifth of the points jump by
+    up to 0.3, a few fail): on every rank, every intact point whose true position or the
+    position the rank holds lies within ``reach`` of the box of its intact points is current,
+    bitwise, and every other point is held where it was last sent (or at the split)."""
+    script = tmp_path / "held.py"
+    script.write_text(
+        "import numpy as np\n"
+        "from mpi4py import MPI\n"
+        "from pyotm.distributed import GlobalPoints, Partition, PointHalo, Ranks\n"
+        "rng = np.random.default_rng(5)\n"
+        "m, reach, steps = 2000, 0.05, 8\n"
+        "x = rng.random((m, 3)) * [1.0, 1.0, 0.1]\n"
+        "w = rng.random(m)\n"
+        "failed = np.zeros(m, dtype=bool)\n"
+        "ranks = Ranks(MPI.COMM_WORLD)\n"
+        "part = Partition(ranks, x, np.ones(m, dtype=bool))\n"
+        "own = part.owned\n"
+        "body = GlobalPoints(x=x.copy(), mass=np.ones(m), energy_density=np.zeros(m), failed=failed.copy())\n"
+        "halo = PointHalo(part, reach)\n"
+        "last = x.copy()\n"
+        "for k in range(steps):\n"
+        "    jump = rng.random(m) < 0.2\n"
+        "    x = x + jump[:, None] * rng.uniform(-0.3, 0.3, (m, 3)) + 0.01\n"
+        "    w = rng.random(m)\n"
+        "    failed |= rng.random(m) < 0.02\n"
+        "    body.failed[...] = failed\n"
+        "    current = halo.exchange(x[own], w[own], ~failed[own], body)\n"
+        "    mine = x[own][~failed[own]]\n"
+        "    low, high = mine.min(axis=0) - reach, mine.max(axis=0) + reach\n"
+        "    held = body.x.copy()\n"
+        "    near = np.zeros(m, dtype=bool)\n"
+        "    for where in (x, held):\n"
+        "        near |= np.all((where >= low) & (where <= high), axis=1)\n"
+        "    near &= ~failed\n"
+        "    assert np.all(current[near]), (k, np.count_nonzero(near & ~current))\n"
+        "    assert np.array_equal(held[current], x[current])\n"
+        "    assert np.array_equal(body.energy_density[current], w[current])\n"
+        "    last[current] = x[current]\n"
+        "    assert np.array_equal(held, last), k\n"
+        "print('held ok', ranks.rank, flush=True)\n")
+    done = _run_script(ranks, script)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("held ok") == ranks, done.stdout
+
+
+@needs_mpi
+@pytest.mark.parametrize("ranks", [2, 3])
+def test_a_rank_holds_current_every_node_its_lists_can_reach_and_not_every_node(tmp_path, ranks):
+    """The ghost nodes of the tiny cap's steps on R ranks, against the owners' nodes after every
+    step: every node within a Verlet radius of one of a rank's live points, where it is or where
+    the rank holds it, is current there, bitwise (so no stale node can enter a support or a
+    search of the lists); and the ranks do hold some nodes stale (they are not whole)."""
+    script = tmp_path / "ghosts.py"
+    script.write_text(
+        "import sys\n"
+        "import numpy as np\n"
+        "from scipy.spatial import cKDTree\n"
+        "from pyotm import cli, run\n"
+        "loop = run._time_loop\n"
+        "def time_loop(sim, *args, **kwargs):\n"
+        "    step, counts = sim.step, []\n"
+        "    def checked_step(*a, **k):\n"
+        "        dt = step(*a, **k)\n"
+        "        held = sim.nodes.x\n"
+        "        true = held.copy()\n"
+        "        sim.node_halo.gather_owned(true)  # the owners' (no reset: a probe)\n"
+        "        stale = np.any(held != true, axis=1)\n"
+        "        live = ~sim.discarded\n"
+        "        x, radius = sim.material_points.x[live], (1 + sim.problem.skin) * sim.support_radius()[live]\n"
+        "        for nodes in (true, held):\n"
+        "            near = np.zeros(len(nodes), dtype=bool)\n"
+        "            for row in cKDTree(nodes).query_ball_point(x, radius):\n"
+        "                near[row] = True\n"
+        "            assert not np.any(stale & near), (sim.step_count, np.count_nonzero(stale & near))\n"
+        "        counts.append(np.count_nonzero(stale))\n"
+        "        return dt\n"
+        "    sim.step = checked_step\n"
+        "    result = loop(sim, *args, **kwargs)\n"
+        "    print(f'ghosts ok {sim.ranks.rank} steps {len(counts)} stale {max(counts)}', flush=True)\n"
+        "    return result\n"
+        "run._time_loop = time_loop\n"
+        f"sys.exit(cli.main(['run', 'cap', '--resolution', 'tiny', '--t-end', '4', '--quiet',\n"
+        f"                   '--out', {str(tmp_path / 'run')!r}]))\n")
+    done = _run_script(ranks, script)
+    assert done.returncode == 0, done.stderr
+    reports = re.findall(r"ghosts ok (\d+) steps (\d+) stale (\d+)", done.stdout)
+    assert sorted(int(r[0]) for r in reports) == list(range(ranks)), done.stdout
+    assert all(int(steps) > 20 and int(stale) > 0 for _, steps, stale in reports), reports
+
+
 def test_a_launch_on_several_ranks_without_mpi4py_is_refused_in_one_line(tmp_path, capsys,
                                                                          monkeypatch):
     """Started by mpiexec without mpi4py: rank 0 names the extra that brings it, every rank

@@ -161,3 +161,31 @@ def test_faces_updated_where_the_mask_changed_are_those_of_the_whole_mask(seed):
     fewer = failed & (rng.random(m) < 0.5)
     np.testing.assert_array_equal(drive.loaded_faces(fewer),
                                   ExposedSurfacePressure(*args).loaded_faces(fewer))
+
+
+@pytest.mark.parametrize("pocket", [False, True])
+def test_the_loaded_facets_are_every_node_the_forces_read(slab, pocket):
+    """``loaded_facets(failed)`` (what a distributed run makes current at the owners of their
+    vertices): the forces are zero off their nodes, unchanged when every other node moves, and
+    they change when one of their nodes does."""
+    d, drive = slab
+    failed = np.zeros(len(d.material_points), bool)
+    if pocket:
+        failed |= cells_of(d, [0.25, 0.25, 0.0], [0.5, 0.5, 0.25])
+    facets = drive.loaded_facets(failed)
+    read = np.zeros(len(d.nodes.x), dtype=bool)
+    read[facets.ravel()] = True
+    x = d.nodes.x.copy()
+    f = np.zeros_like(x)
+    drive.add_nodal_forces(0.0, x, f, failed)
+    assert np.all(f[~read] == 0.0) and np.all(np.any(f[read] != 0.0, axis=1))
+    moved = x.copy()
+    moved[~read] += np.random.default_rng(1).uniform(-0.1, 0.1, moved[~read].shape)
+    g = np.zeros_like(x)
+    drive.add_nodal_forces(0.0, moved, g, failed)
+    assert np.array_equal(f, g)
+    moved[np.flatnonzero(read)[0]] += 0.05
+    h = np.zeros_like(x)
+    drive.add_nodal_forces(0.0, moved, h, failed)
+    assert not np.array_equal(f, h)
+    drive.loaded_facets(np.zeros(len(d.material_points), bool))  # the fixture's mask again

@@ -73,6 +73,66 @@ def test_forward_brings_every_node_within_reach_of_the_box_of_the_live_points(se
             assert current[distance <= reach].all()
 
 
+def _in_box(x, points, reach):
+    if not len(points):
+        return np.zeros(len(x), dtype=bool)
+    low, high = points.min(axis=0) - reach, points.max(axis=0) + reach
+    return np.all((x >= low) & (x <= high), axis=1)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), size=st.integers(2, 4), reach=st.floats(0.02, 0.3),
+       extra=st.booleans())
+def test_a_node_held_stale_lies_beyond_reach_where_it_is_and_where_it_is_held(seed, size,
+                                                                             reach, extra):
+    """Over steps of random motion (the points drift, each node jumps by up to 0.3): on every
+    rank every node whose true position, or the position the rank holds, lies within reach of
+    the box of its live points is current, bitwise; every other node is held where it was
+    last sent (or whole) and moved since only on its owner; and ``extra`` nodes come too."""
+    x_nodes, x_points, live, point_rank, node_rank = _problem(seed, size)
+    rng = np.random.default_rng(seed + 7)
+    steps = 6
+    node_paths = [x_nodes]
+    for _ in range(steps):
+        jump = rng.random(len(x_nodes)) < 0.2
+        node_paths.append(node_paths[-1] + jump[:, None] * rng.uniform(-0.3, 0.3, x_nodes.shape))
+    point_paths = [x_points + k * 0.02 * np.sin(np.arange(3) + k) for k in range(steps + 1)]
+    wanted = {r: np.flatnonzero(node_rank == (r + 1) % size)[:3] for r in range(size)}
+
+    def run(ranks):
+        mine = point_rank == ranks.rank
+        here = node_paths[0].copy()
+        halo = NodeHalo(ranks, node_rank)
+        halo.reset(here)
+        history = []
+        for k in range(1, steps + 1):
+            owned = node_rank == ranks.rank
+            here[owned] = node_paths[k][owned]  # the owner moves its nodes
+            asked = None
+            if extra:  # this rank's nodes that rank r asks for
+                asked = {r: ids for r, ids in wanted.items()
+                         if r != ranks.rank and (node_rank[ids] == ranks.rank).all()}
+            current = halo.forward(point_paths[k - 1][mine], live[mine], here, reach=reach,
+                                   extra=asked)
+            history.append((current, here.copy()))
+        return history
+
+    results = on_threads(size, run)
+    for rank, history in enumerate(results):
+        box_points = [p[live & (point_rank == rank)] for p in point_paths]
+        last_received = node_paths[0].copy()
+        for k, (current, held) in enumerate(history, start=1):
+            true = node_paths[k]
+            near = _in_box(true, box_points[k - 1], reach) | _in_box(held, box_points[k - 1], reach)
+            assert current[near].all()
+            assert np.array_equal(held[current], true[current])
+            last_received[current] = true[current]
+            assert np.array_equal(held, last_received)  # the stale ones: as last sent
+            if extra and size > 1:
+                asked = wanted[rank]
+                assert current[asked].all()
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1), size=st.integers(2, 4))
 def test_sums_to_owners_are_every_rank_s_partials_added_in_rank_order(seed, size):
@@ -99,6 +159,31 @@ def test_sums_to_owners_are_every_rank_s_partials_added_in_rank_order(seed, size
         # a node touched by its owner alone keeps the owner's partial, bit for bit
         alone = owned & touched[rank] & (touched.sum(axis=0) == 1)
         assert np.array_equal(m[alone], mass[rank][alone])
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), size=st.integers(2, 4))
+def test_sums_at_touched_nodes_are_the_owners_sums_on_every_rank_that_touched_them(seed, size):
+    rng = np.random.default_rng(seed)
+    n = 150
+    node_rank = rng.integers(size, size=n).astype(np.intc)
+    touched = rng.random((size, n)) < 0.4
+    partial = np.where(touched, rng.random((size, n)), 0.0)
+
+    def both_ways(ranks):
+        mine = partial[ranks.rank].copy()
+        NodeHalo(ranks, node_rank).sum_at_touched(touched[ranks.rank], mine)
+        return mine
+
+    results = on_threads(size, both_ways)
+    owners_sums = np.array([results[node_rank[a]][a] for a in range(n)])
+    expected = np.zeros(n)
+    for r in range(size):
+        expected += partial[r]
+    assert np.array_equal(owners_sums, expected)
+    for rank, mine in enumerate(results):
+        known = touched[rank] | (node_rank == rank)
+        assert np.array_equal(mine[known], expected[known])  # the owner's bits
 
 
 def test_gather_owned_makes_every_node_current_on_every_rank():

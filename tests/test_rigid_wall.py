@@ -105,3 +105,46 @@ def test_an_elastic_bar_bounces_as_the_wave_solution_says(bounces):
 def test_a_wall_needs_a_normal():
     with pytest.raises(ValueError, match="normal"):
         RigidWall([0, 0, 0], [0, 0, 0])
+
+
+def test_the_ranks_booked_reactions_add_up_to_the_whole_one():
+    """``constrain(..., owned=)`` on each of three sets of nodes that split the nodes, then
+    ``sum_over_ranks`` (ranks adding in order): the velocities of one call on every node, and
+    its impulse, force and contacts to round-off; the same for a symmetry plane's impulse."""
+    from pyotm.symmetry import SymmetryPlane
+
+    rng = np.random.default_rng(4)
+    n = 200
+    x = rng.uniform(-0.01, 1.0, (n, 3))
+    v = rng.standard_normal((n, 3))
+    mass = rng.random(n)
+    owner = rng.integers(3, size=n)
+
+    class Ranks:  # sums of each rank's values, as pyotm.distributed.Ranks.sums gives them
+        def __init__(self, parts):
+            self.parts = parts
+
+        def sums(self, *values):
+            return tuple(float(np.sum([part[k] for part in self.parts]))
+                         for k in range(len(values)))
+
+    for make in (lambda: RigidWall([0, 0, 0], [0, 0, 1]),
+                 lambda: SymmetryPlane(np.flatnonzero(x[:, 1] < 0.3), [0, 1, 0])):
+        whole, v_whole = make(), v.copy()
+        whole.constrain(x, v_whole, mass, 1e-3)
+        ranks = []
+        for r in range(3):
+            c, v_rank = make(), v.copy()
+            c.constrain(x, v_rank, mass, 1e-3, owned=owner == r)
+            assert np.array_equal(v_rank, v_whole)
+            ranks.append(c)
+        wall = isinstance(whole, RigidWall)
+        parts = [(c._step_normal_impulse, float(c.contacts)) if wall else
+                 (c._step_normal_impulse,) for c in ranks]
+        for c in ranks:
+            c.sum_over_ranks(Ranks(parts))
+            np.testing.assert_allclose(c.impulse, whole.impulse, rtol=1e-13, atol=1e-15)
+            if wall:
+                np.testing.assert_allclose(c.force, whole.force, rtol=1e-13)
+                assert c.contacts == whole.contacts > 0
+        assert np.linalg.norm(whole.impulse) > 0

@@ -20,10 +20,11 @@ VELOCITY_COLUMNS = ["t_s", "v_mid_m_per_s"]
 def witness_velocity(sim, nodes: np.ndarray, axis: np.ndarray) -> float:
     """Eq. (14): momentum-weighted axial velocity of the witness ``nodes`` [m/s] along the unit
     vector ``axis``; NaN once no mass is left on them (the material of the witness ring has been
-    eroded and discarded)."""
-    m = sim.nodes.mass[nodes]
-    total = np.sum(m)
-    return float(np.sum(m * (sim.nodes.v[nodes] @ axis)) / total) if total > 0 else float("nan")
+    eroded and discarded). Every rank calls it: each adds up the nodes it owns."""
+    own = nodes[sim.owns_nodes(nodes)]
+    m = sim.nodes.mass[own]
+    total, momentum = sim.ranks.sums(np.sum(m), np.sum(m * (sim.nodes.v[own] @ axis)))
+    return momentum / total if total > 0 else float("nan")
 
 
 class WitnessVelocity:

@@ -96,6 +96,7 @@ class TaylorShape:
         self.last = self.length0
 
     def after_step(self, sim, t_before):
+        sim.whole_nodes()  # the shape reads every node
         length, face = bar_shape(sim.nodes, self.wall, self.face)
         self.series.append({"t_s": sim.time, "length_m": length, "impact_face_radius_m": face})
         self.last = length
