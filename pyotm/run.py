@@ -494,6 +494,7 @@ def _time_loop(sim: Simulation, case, config: dict, out: Path, record: dict | No
             observer.close()
     totals = accounting.totals()
     totals["mpi_payload_bytes_per_rank"] = ranks.gather(ranks.payload_bytes)  # the steps'
+    totals["mpi_ghosts_per_rank"] = ranks.gather(tuple(sim.ghosts_held))
     if status == "finished":
         for observer in observers:
             if hasattr(observer, "on_every_rank_at_end"):
@@ -625,6 +626,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries, body=None
         "mp_steps_per_s": n_points * sim.step_count / wall if wall > 0 else None,
         "threads": sim.threads, "omp_proc_bind": proc_bind(), "mpi_ranks": sim.ranks.size,
         "mpi_payload_bytes_per_step": None if payloads is None else max(payloads),
+        **_ghosts_per_step(sim, totals),
         "mpi_rebalances": sim.rebalances,
         "mpi_rebalanced_points": sim.rebalanced_points,
         "peak_rss_mb_per_rank": totals.get("peak_rss_mb_per_rank"),
@@ -654,14 +656,32 @@ def _payload_per_step(sim, totals) -> list[float] | None:
     return [moved / sim.steps_here for moved in payload]
 
 
+def _ghosts_per_rank(sim, totals) -> dict[str, list[float]] | None:
+    """Every rank's mean numbers of ghost nodes (the forward after lines 2-3) and ghost points
+    (eq. 3) a step, since the run's start or resume (None on one rank or before a step)."""
+    ghosts = totals.get("mpi_ghosts_per_rank")
+    if sim.ranks.size == 1 or not sim.steps_here or not ghosts:
+        return None
+    return {f"mpi_ghost_{kind}_per_step": [g[k] / sim.steps_here for g in ghosts]
+            for k, kind in enumerate(("nodes", "points"))}
+
+
+def _ghosts_per_step(sim, totals) -> dict:
+    """The halo of the run: the largest over the ranks of their mean ghosts a step."""
+    ghosts = _ghosts_per_rank(sim, totals)
+    names = ("mpi_ghost_nodes_per_step", "mpi_ghost_points_per_step")
+    return {name: None if ghosts is None else max(ghosts[name]) for name in names}
+
+
 def _per_rank_entries(sim, totals) -> dict | None:
-    """``per_mpi_rank`` of summary.json: every rank's wall and phase times, list counters and
-    payload per step, in rank order (pyotm/accounting.py; the peak memory of each rank is
-    ``peak_rss_mb_per_rank``); None on one rank."""
+    """``per_mpi_rank`` of summary.json: every rank's wall and phase times, list counters,
+    payload and ghosts per step, in rank order (pyotm/accounting.py; the peak memory of each
+    rank is ``peak_rss_mb_per_rank``); None on one rank."""
     own = totals.get("per_mpi_rank")
     if own is None:
         return None
-    return {**own, "mpi_payload_bytes_per_step": _payload_per_step(sim, totals)}
+    return {**own, "mpi_payload_bytes_per_step": _payload_per_step(sim, totals),
+            **(_ghosts_per_rank(sim, totals) or {})}
 
 
 def _summarise_failed_rank(sim, case, config, observers, run_dir: Path, error: str,

@@ -158,6 +158,7 @@ class Simulation:
         # a distributed run's (_distribute)
         self.partition = self.global_points = self.point_halo = self.node_halo = None
         self._node_reach = 0.0  # the reach of the last forward of the ghost nodes [m]
+        self.ghosts_held = [0, 0]  # ghost nodes and points, summed over this process's steps
         if self.ranks.size > 1:
             self._distribute(problem.material_points)
         self.material_points = mp = problem.material_points
@@ -557,6 +558,7 @@ class Simulation:
                 verlet, motion = self._largest(self._verlet_reach(), step)
                 self._forward_nodes(self.material_points.x,
                                     (1.0 + SUPPORT_GROWTH_MARGIN) * verlet + motion)
+                self.ghosts_held[0] += len(self.node_halo.ghosts)
                 self._node_reach = (1.0 + SUPPORT_GROWTH_MARGIN) * verlet  # what line 9 may use
 
     def _record_energies(self) -> None:
@@ -665,6 +667,7 @@ class Simulation:
             # points whose values are not current here count as failed for it
             body, partition, mp = self.global_points, self.partition, self.material_points
             current = self.point_halo.exchange(mp.x, mp.energy_density, ~mp.failed, body)
+            self.ghosts_held[1] += len(self.point_halo.ghosts)
             seen = GlobalPoints(x=body.x, mass=body.mass, energy_density=body.energy_density,
                                 failed=body.failed | ~current)
             newly = self.problem.erosion.update(seen, threads=self.threads,

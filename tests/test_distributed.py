@@ -115,14 +115,18 @@ def test_ranks_reproduce_one_rank_on_the_tiny_cap(one_rank, tmp_path, ranks):
     # every rank's own phase times and counters; the run's are the largest of them
     own = summary["per_mpi_rank"]
     assert reference["per_mpi_rank"] is None and own["since_s"] == 0.0
-    for key in ("wall_time_s", "neighbour_list_builds", "neighbour_list_checks",
-                "epsilon_list_builds", "mpi_payload_bytes_per_step"):
+    keys = ("wall_time_s", "neighbour_list_builds", "neighbour_list_checks",
+            "epsilon_list_builds", "mpi_payload_bytes_per_step", "mpi_ghost_nodes_per_step",
+            "mpi_ghost_points_per_step")
+    for key in keys:
         assert len(own[key]) == ranks, key
     assert len(summary["peak_rss_mb_per_rank"]) == ranks
-    for key in ("wall_time_s", "neighbour_list_builds", "neighbour_list_checks",
-                "epsilon_list_builds", "mpi_payload_bytes_per_step"):
+    for key in keys:
         assert summary[key] == max(own[key]), key
     assert min(own["neighbour_list_builds"]) >= 1 and min(own["mpi_payload_bytes_per_step"]) > 0
+    # the halos: some nodes and points of other ranks, far fewer nodes than the mesh's
+    assert 0 < min(own["mpi_ghost_nodes_per_step"]) < summary["n_nodes"] / 2
+    assert min(own["mpi_ghost_points_per_step"]) > 0
     assert summary["phase_seconds"].keys() == own["phase_seconds"].keys()
     for phase, seconds in summary["phase_seconds"].items():
         assert seconds == max(own["phase_seconds"][phase]) > 0, phase
