@@ -68,7 +68,7 @@ def main() -> None:
     args = parser.parse_args()
     variants = [(1, 1), (args.ranks, 1), (1, args.ranks)]
     walls = {v: [] for v in variants}
-    steps, payload, phases, memory = {}, {}, {}, {}
+    steps, payload, phases, memory, ghosts = {}, {}, {}, {}, {}
     with tempfile.TemporaryDirectory() as scratch:
         for repeat in range(args.repeat):
             for ranks, threads in variants:
@@ -79,6 +79,8 @@ def main() -> None:
                 payload[(ranks, threads)] = summary.get("mpi_payload_bytes_per_step")
                 phases[(ranks, threads)] = summary["phase_seconds"]  # the last repeat's
                 memory[(ranks, threads)] = summary.get("peak_rss_mb_per_rank")
+                ghosts[(ranks, threads)] = (summary.get("mpi_ghost_nodes_per_step"),
+                                            summary.get("mpi_ghost_points_per_step"))
     if len({s for s in steps.values()}) != 1:
         raise SystemExit(f"the variants took different steps: {steps}")
     n_steps, points = steps[variants[0]]
@@ -103,6 +105,9 @@ def main() -> None:
               + " | ".join(f"{phases[variant].get(n, 0.0):.1f}" for n in names) + " |")
     moved = payload[(args.ranks, 1)]
     print(f"collectives' payload per rank and step on {args.ranks} ranks: {moved / 1e6:.3f} MB")
+    nodes, points = ghosts[(args.ranks, 1)]
+    if nodes is not None:  # the summaries of pyotm since the ghost nodes
+        print(f"ghosts a step, the busiest rank's mean: {nodes:.0f} nodes, {points:.0f} points")
     for variant in variants:
         peaks = memory[variant] or []
         print(f"peak resident memory, {variant[0]} x {variant[1]}: "

@@ -25,6 +25,7 @@ from . import _kernels
 from .decomposition import Bisection
 from .errors import UserError
 from .launch import launched_ranks
+from .node_halo import HeldPositions
 from .state import MaterialPoints
 
 
@@ -332,8 +333,7 @@ class PointHalo:
         self.partition = partition
         self.reach = float(reach)
         self.ghosts = np.zeros(0, dtype=np.intp)  # global ids of the last exchange's ghosts
-        self._whole = None  # this rank's points where every rank holds them (the split's)
-        self._held = {}  # rank -> where it holds this rank's points, once sent some
+        self._held = None  # where the other ranks hold this rank's points (HeldPositions)
 
     def exchange(self, x: np.ndarray, energy_density: np.ndarray, intact: np.ndarray,
                  body: GlobalPoints) -> np.ndarray:
@@ -342,8 +342,8 @@ class PointHalo:
         the (M,) bool mask of the points whose values there are current (own and ghosts)."""
         partition = self.partition
         ranks, owned = partition.ranks, partition.owned
-        if self._whole is None:  # where every rank holds them: the body of the split
-            self._whole = np.array(body.x[owned], dtype=np.float64)
+        if self._held is None:  # where every rank holds them: the body of the split
+            self._held = HeldPositions(body.x[owned])
         body.x[owned], body.energy_density[owned] = x, energy_density
         current = partition.owned_mask.copy()
         if ranks.comm is None:
@@ -361,22 +361,17 @@ class PointHalo:
         comm.Allgather(box, boxes)
         counts = np.zeros(size, dtype=np.int64)
         records = []
-        inside = np.empty(len(live), dtype=np.intc)
+        own_box = (box[:3], box[3:]) if any_live else None
         for r in range(size):  # in rank order: the order of the send buffer
             lo, hi = boxes[r, :3] - self.reach, boxes[r, 3:] + self.reach
             if r == ranks.rank or not any_live or np.any(lo > hi):
                 continue  # this rank, or an empty one (or no intact point of ours to send)
-            _kernels.flagged_in_box(x.T, live, lo, hi, inside)
-            wanted = inside != 0
-            held = self._held.get(r, self._whole)
-            _kernels.flagged_in_box(np.ascontiguousarray(held).T, live, lo, hi, inside)
-            wanted |= inside != 0
+            wanted = np.zeros(len(live), dtype=bool)
+            self._held.within(r, x, live, own_box, lo, hi, wanted)
             near = np.flatnonzero(wanted)
             if not len(near):
                 continue
-            if r not in self._held:
-                self._held[r] = self._whole.copy()
-            self._held[r][near] = x[near]
+            self._held.sent(r, near, x[near])
             counts[r] = len(near)
             records.append(np.column_stack([owned[near].astype(np.float64), x[near],
                                             energy_density[near]]))

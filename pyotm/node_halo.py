@@ -55,15 +55,13 @@ class NodeHalo:
         self.owned = np.flatnonzero(self.owned_mask)
         self.ghosts = np.zeros(0, dtype=np.intp)
         self.payload_bytes = 0  # the records this rank received, over the calls
-        self._whole = None  # the owned nodes' positions at the last reset (held by every rank)
-        self._held = {}  # rank -> what it holds of the owned nodes' positions, once sent some
+        self._held = None  # where the other ranks hold the owned nodes (HeldPositions)
 
     def reset(self, x_nodes: np.ndarray) -> None:
         """Every node is current on every rank at ``x_nodes (N, 3)`` (a construction, a
         restore, :meth:`gather_owned` of every node): what the ranks hold of this rank's nodes
         is that, until :meth:`forward` sends them more."""
-        self._whole = np.array(x_nodes[self.owned], dtype=np.float64)
-        self._held = {}
+        self._held = HeldPositions(x_nodes[self.owned])
 
     def forward(self, x_points: np.ndarray, live: np.ndarray, x_nodes: np.ndarray,
                 *values: np.ndarray, reach: float | None = None,
@@ -73,29 +71,26 @@ class NodeHalo:
         the position this rank holds of them, lies within ``reach`` (default: the halo's) of
         the box of this rank's ``live (m,)`` points ``x_points (m, 3)``, written in place into
         the same rows here; ``extra``: {rank: ids of this rank's nodes} sent as well (the
-        vertices of the loaded facets that share a facet with a node of that rank). Returns
+        vertices of the loaded facets that share a facet with a node of that rank); with
+        ``x_points`` None (on every rank), only those, without the boxes' exchange. Returns
         the (N,) bool mask of the nodes current here (owned and ghosts). Without a
         :meth:`reset` before, every rank is taken to hold ``x_nodes`` whole."""
         ranks = self.ranks
         reach = self.reach if reach is None else _checked_reach(reach)
-        if self._whole is None:
+        if self._held is None:
             self.reset(x_nodes)
-        box = _box(x_points, live)
-        boxes = ranks.allgather(box)
+        boxes = ([None] * ranks.size if x_points is None else
+                 ranks.allgather(_box(x_points, live)))
         mine = self.owned
         x_mine = np.ascontiguousarray(x_nodes[mine])
         every = np.ones(len(mine), dtype=np.intc)
-        inside = np.empty(len(mine), dtype=np.intc)
+        mine_box = _box(x_mine, every)
         outgoing = []
         for r, other in enumerate(boxes):  # what each rank needs of this rank's nodes
             wanted = np.zeros(len(mine), dtype=bool)
             if r != ranks.rank and other is not None and len(mine):
-                low, high = other[0] - reach, other[1] + reach
-                _kernels.flagged_in_box(x_mine.T, every, low, high, inside)
-                wanted |= inside != 0
-                held = self._held.get(r, self._whole)
-                _kernels.flagged_in_box(np.ascontiguousarray(held).T, every, low, high, inside)
-                wanted |= inside != 0
+                self._held.within(r, x_mine, every, mine_box, other[0] - reach,
+                                  other[1] + reach, wanted)
             if r != ranks.rank and extra and r in extra and len(extra[r]):
                 rows = np.searchsorted(mine, extra[r])
                 if not np.array_equal(mine[np.minimum(rows, len(mine) - 1)], extra[r]):
@@ -106,9 +101,7 @@ class NodeHalo:
             if not len(rows):
                 outgoing.append(None)
                 continue
-            if r not in self._held:
-                self._held[r] = self._whole.copy()
-            self._held[r][rows] = x_mine[rows]
+            self._held.sent(r, rows, x_mine[rows])
             near = mine[rows]
             outgoing.append((near, x_nodes[near], *(v[near] for v in values)))
         received = [part for part in ranks.alltoall(outgoing) if part is not None]
@@ -189,6 +182,43 @@ class NodeHalo:
         self.payload_bytes += nbytes
         if step and hasattr(self.ranks, "payload_bytes"):
             self.ranks.payload_bytes += nbytes
+
+
+class HeldPositions:
+    """Where each other rank holds this rank's items (nodes, or material points): at ``whole
+    (n, 3)``, their positions when every rank last held them all, or where they were last
+    sent to it; with the bounding box of each, so that a rank whose reach misses both this
+    rank's items and what it holds of them costs no pass over them."""
+
+    def __init__(self, whole: np.ndarray):
+        self._whole = np.array(whole, dtype=np.float64)
+        self._whole_box = _box(self._whole, np.ones(len(self._whole), dtype=np.intc))
+        self._held, self._boxes = {}, {}
+
+    def within(self, rank: int, x: np.ndarray, mask: np.ndarray, box, low, high,
+               wanted: np.ndarray) -> None:
+        """Set ``wanted (n,)`` where an item flagged in ``mask`` (np.intc) lies, at ``x (n, 3)``
+        (within ``box``, their bounding box) or where ``rank`` holds it, in ``[low, high]``."""
+        inside = np.empty(len(x), dtype=np.intc)
+        for where, bounds in ((x, box), (self._held.get(rank, self._whole),
+                                         self._boxes.get(rank, self._whole_box))):
+            if bounds is None or np.any(bounds[0] > high) or np.any(bounds[1] < low):
+                continue
+            _kernels.flagged_in_box(np.ascontiguousarray(where).T, mask, low, high, inside)
+            wanted |= inside != 0
+
+    def sent(self, rank: int, rows: np.ndarray, x_rows: np.ndarray) -> None:
+        """``rank`` now holds the items ``rows`` at ``x_rows``."""
+        if rank not in self._held:
+            self._held[rank] = self._whole.copy()
+        self._held[rank][rows] = x_rows
+        box = self._boxes.get(rank, self._whole_box)
+        sent = _box(x_rows, np.ones(len(x_rows), dtype=np.intc))
+        if box is None or sent is None:
+            box = box if sent is None else sent
+        else:
+            box = (np.minimum(box[0], sent[0]), np.maximum(box[1], sent[1]))
+        self._boxes[rank] = box
 
 
 def _checked_reach(reach) -> float:

@@ -359,7 +359,7 @@ class Simulation:
                     ids = facets[pair & (owner[:, j] == r), i]
                     extra[int(r)] = np.union1d(extra.get(int(r), ids), ids)
         nodes = self.nodes
-        halo.forward(np.empty((0, 3)), np.zeros(0, dtype=bool), nodes.x, extra=extra)
+        halo.forward(None, None, nodes.x, extra=extra)
         return True
 
     # ---------------------------------------------------------------- the state's scalars
@@ -463,6 +463,12 @@ class Simulation:
         shape functions sum to one). Where no node is too light nothing changes."""
         f, mass = self.nodes.force_external, self.nodes.mass
         loaded = np.flatnonzero(np.any(f != 0.0, axis=1))  # a distributed run's: its own
+        # the median lies between the least and the largest mass: where the least is not below
+        # the fraction of the largest, no node is light (and no rank needs the others' masses)
+        least, largest = self._largest(-float(np.min(mass[loaded], initial=np.inf)),
+                                       float(np.max(mass[loaded], initial=-np.inf)))
+        if not -least < LIGHT_NODE_FRACTION * largest:
+            return
         loaded_mass = self.ranks.concatenate(mass[loaded])
         if not len(loaded_mass):
             return

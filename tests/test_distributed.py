@@ -166,6 +166,19 @@ def _on_one_and_two_ranks(tmp_path: Path, tables, case: str, *args) -> tuple[dic
 
 
 @needs_mpi
+def test_a_sector_of_the_cap_on_two_ranks_is_one_rank_s(tmp_path):
+    """A 120-degree sector of the tiny cap (its cut faces on symmetry planes, whose nodes each
+    rank constrains and books for the nodes it owns) to 10 us on 2 ranks: the witness, erosion,
+    energy and fragment tables of one rank to RTOL, the steps equal."""
+    config = tmp_path / "sector.toml"
+    config.write_text("[geometry]\nsector_deg = 120.0\n")
+    one, two = _on_one_and_two_ranks(tmp_path, ("velocity.csv", "erosion.csv", "energies.csv",
+                                                "fragments.csv"),
+                                     "cap", "--t-end", "10", "--config", str(config))
+    assert one["n_steps"] == two["n_steps"] and two["mpi_ranks"] == 2
+
+
+@needs_mpi
 def test_the_taylor_bar_on_two_ranks_is_one_rank_s(tmp_path):
     """The Taylor bar (the averaged nodal pressure of Bonet & Burton: nodal volumes lumped from
     the points of every rank) to 5 us on 2 ranks: the shape, wall-force and energy tables of

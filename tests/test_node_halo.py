@@ -236,3 +236,27 @@ def test_bad_arguments_are_named(owner, reach, message):
 
     with pytest.raises(ValueError, match=message):
         NodeHalo(Two(), owner, reach)
+
+
+def test_a_forward_of_the_extra_nodes_alone_sends_them_and_nothing_else():
+    """``forward(None, None, ...)``: no boxes, only each rank's ``extra`` nodes to the ranks
+    that asked (the vertices of loaded facets), with the owners' values."""
+    rng = np.random.default_rng(9)
+    n, size = 60, 3
+    node_rank = rng.integers(size, size=n).astype(np.intc)
+    x = rng.random((n, 3))
+    asked = {r: np.flatnonzero(node_rank == (r + 1) % size)[:4] for r in range(size)}
+
+    def send(ranks):
+        here = np.where((node_rank == ranks.rank)[:, None], x, np.nan)
+        halo = NodeHalo(ranks, node_rank)
+        halo.reset(here)
+        extra = {r: ids for r, ids in asked.items() if (r + 1) % size == ranks.rank}
+        current = halo.forward(None, None, here, extra=extra)
+        return current, here
+
+    for rank, (current, here) in enumerate(on_threads(size, send)):
+        expected = (node_rank == rank)
+        expected[asked[rank]] = True
+        assert np.array_equal(current, expected)
+        assert np.array_equal(here[current], x[current]) and np.isnan(here[~current]).all()
