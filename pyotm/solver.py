@@ -158,6 +158,7 @@ class Simulation:
         # a distributed run's (_distribute)
         self.partition = self.global_points = self.point_halo = self.node_halo = None
         self._node_reach = 0.0  # the reach of the last forward of the ghost nodes [m]
+        self._nodes_whole = True  # every node current on every rank (whole_nodes)
         self.ghosts_held = [0, 0]  # ghost nodes and points, summed over this process's steps
         if self.ranks.size > 1:
             self._distribute(problem.material_points)
@@ -215,6 +216,7 @@ class Simulation:
         self.point_halo = PointHalo(partition, reach)
         self.node_halo = NodeHalo(self.ranks, partition.node_owner(self.nodes.x))
         self.node_halo.reset(self.nodes.x)
+        self._nodes_whole = True  # every rank holds every node, until line 1
         self.problem.material_points = owned
 
     def rebalance(self, imbalance: float) -> bool:
@@ -305,15 +307,17 @@ class Simulation:
     def whole_nodes(self) -> None:
         """Make every node's state current on every rank (each rank holds its own and its
         ghosts' between steps): before a frame, a checkpoint, a re-balance, or an observer that
-        reads every node. Every rank calls it; nothing changes in one process. It changes no
-        result: a node a rank held stale lies beyond the reach of its points."""
-        if not self.distributed:
+        reads every node. Every rank calls it; nothing changes in one process, nor in a second
+        call before the next step. It changes no result: a node a rank held stale lies beyond
+        the reach of its points."""
+        if not self.distributed or self._nodes_whole:
             return
         nodes, halo = self.nodes, self.node_halo
         for values in (nodes.x, nodes.v, nodes.mass, nodes.force_external,
                        nodes.displacement_previous):
             halo.gather_owned(values)
         halo.reset(nodes.x)
+        self._nodes_whole = True
 
     def _forward_nodes(self, x_points: np.ndarray, reach: float) -> None:
         """The forward exchange of the ghost nodes: the positions and velocities of the nodes
@@ -323,12 +327,14 @@ class Simulation:
         self.node_halo.forward(x_points, ~self.discarded, nodes.x, nodes.v, reach=reach)
         self._node_reach = reach
 
-    def _verlet_reach(self) -> float:
-        """The largest Verlet radius of the nodal lists of this rank's live points [m]."""
+    def _verlet_reach(self, support_radius: np.ndarray | None = None) -> float:
+        """The largest Verlet radius of the nodal lists of this rank's live points [m] (of the
+        ``support_radius`` given, or the current one)."""
         live = ~self.discarded
         if not live.any():
             return 0.0
-        return (1.0 + self.problem.skin) * float(np.max(self.support_radius()[live]))
+        radius = self.support_radius() if support_radius is None else support_radius
+        return (1.0 + self.problem.skin) * float(np.max(radius[live]))
 
     def _largest(self, *values: float) -> tuple[float, ...]:
         """The largest of each of ``values`` over the ranks (exact)."""
@@ -420,6 +426,7 @@ class Simulation:
         carry them, :meth:`_spread_light_loads`), accelerations."""
         with self._timed("forces"):
             mp, nodes = self.material_points, self.nodes
+            self._nodes_whole = False  # the sums go to the owners, and the owners move them
             mass_weight = np.where(self.discarded, 0.0, mp.mass)
             force_weight = np.where(mp.failed, 0.0, mp.volume)
             self.force = np.empty_like(nodes.x)
@@ -736,12 +743,13 @@ class Simulation:
             mp = self.material_points
             np.multiply(mp.spacing0, mp.stretch_max, out=mp.spacing, where=~mp.failed)
             self._critical_length = mp.length0 * mp.stretch_min
+            radius = self.support_radius()
             if self.distributed and self._dt > 0.0:  # in a step: the ghosts are the forward's
-                (verlet,) = self._largest(self._verlet_reach())
+                (verlet,) = self._largest(self._verlet_reach(radius))
                 if verlet > self._node_reach:  # the supports grew past the forward's margin
                     self._forward_nodes(mp.x, verlet)
             self._release_shape()
-            self.neighbourhoods.update(self.nodes.x, mp.x, self.support_radius(),
+            self.neighbourhoods.update(self.nodes.x, mp.x, radius,
                                        skip=self.discarded)
 
     def _release_shape(self) -> None:
