@@ -166,6 +166,19 @@ def _on_one_and_two_ranks(tmp_path: Path, tables, case: str, *args) -> tuple[dic
 
 
 @needs_mpi
+def test_the_example_script_runs_on_two_ranks(tmp_path):
+    """``mpiexec -n 2 python examples/run_cap.py ...``, as the README says: a run on 2 ranks."""
+    script = Path(__file__).resolve().parent.parent / "examples" / "run_cap.py"
+    out = tmp_path / "run"
+    done = subprocess.run([_mpiexec(), "-n", "2", sys.executable, str(script), "--resolution",
+                           "tiny", "--t-end", "1", "--quiet", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "summary.json").read_text())["mpi_ranks"] == 2
+
+
+@needs_mpi
 def test_a_sector_of_the_cap_on_two_ranks_is_one_rank_s(tmp_path):
     """A 120-degree sector of the tiny cap (its cut faces on symmetry planes, whose nodes each
     rank constrains and books for the nodes it owns) to 10 us on 2 ranks: the witness, erosion,
