@@ -287,7 +287,7 @@ class Simulation:
         """The discard test's live nodes (np.intc 0/1, in place) of every rank's points, at the
         nodes this rank's rows hold (the only ones its test reads): an or, exact."""
         shape = self.shape
-        touched = getattr(self, "_touched", None)
+        touched = self._touched
         if touched is None or touched[0] is not shape:  # the rows are not line 1's
             touched = np.zeros(len(self.nodes), dtype=bool)
             touched[shape.indices[shape.values != 0.0]] = True
@@ -319,13 +319,15 @@ class Simulation:
         halo.reset(nodes.x)
         self._nodes_whole = True
 
-    def _forward_nodes(self, x_points: np.ndarray, reach: float) -> None:
+    def _forward_nodes(self, x_points: np.ndarray, covered: float, motion: float = 0.0) -> None:
         """The forward exchange of the ghost nodes: the positions and velocities of the nodes
-        that may lie within ``reach`` of the box of this rank's live points
-        ``x_points``, from their owners (:meth:`~pyotm.node_halo.NodeHalo.forward`)."""
+        that may lie within ``covered + motion`` of the box of this rank's live points
+        ``x_points``, from their owners (:meth:`~pyotm.node_halo.NodeHalo.forward`); the
+        points may still move by ``motion``, so ``covered`` is the reach left to line 9."""
         nodes = self.nodes
-        self.node_halo.forward(x_points, ~self.discarded, nodes.x, nodes.v, reach=reach)
-        self._node_reach = reach
+        self.node_halo.forward(x_points, ~self.discarded, nodes.x, nodes.v,
+                               reach=covered + motion)
+        self._node_reach = covered
 
     def _verlet_reach(self, support_radius: np.ndarray | None = None) -> float:
         """The largest Verlet radius of the nodal lists of this rank's live points [m] (of the
@@ -570,9 +572,8 @@ class Simulation:
                 step = np.sqrt(np.max(np.sum(displacement**2, axis=1), initial=0.0))
                 verlet, motion = self._largest(self._verlet_reach(), step)
                 self._forward_nodes(self.material_points.x,
-                                    (1.0 + SUPPORT_GROWTH_MARGIN) * verlet + motion)
+                                    (1.0 + SUPPORT_GROWTH_MARGIN) * verlet, motion)
                 self.ghosts_held[0] += len(self.node_halo.ghosts)
-                self._node_reach = (1.0 + SUPPORT_GROWTH_MARGIN) * verlet  # what line 9 may use
 
     def _record_energies(self) -> None:
         """Energy balance at ``t_k``: trapezoidal work of the tractions over the last interval
