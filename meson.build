@@ -23,6 +23,7 @@ add_project_arguments('-fno-math-errno', language: 'fortran')
 # One kernel source per responsibility; they are wrapped together into pyotm._kernels.
 kernel_sources = files(
   'fortran/threads.f90',
+  'fortran/build_info.f90',
   'fortran/assembly.f90',
   'fortran/elastic.f90',
   'fortran/maxent.f90',

@@ -12,6 +12,10 @@ discarded flags) and times, ``--repeat`` times each (the minimum and the median 
 - ``eps build`` / ``eps check``: the epsilon-lists of the intact points (``--epsilon`` [m], by
   default the run's ``erosion.epsilon_m`` from its summary.json) and their check at 0.95 eps.
 
+``--order`` renumbers the material points first: ``random`` (a random permutation) or
+``cells`` (the visiting order of the nodes' cell list: neighbours in space neighbours in
+memory), to measure what the numbering of the points costs the kernels through the caches.
+
 Also prints an md5 of every result, so that two builds of the kernels (run the script in each
 venv, one after the other) can be shown to give the same functions and lists to the bit.
 
@@ -68,6 +72,8 @@ def main():
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--epsilon", type=float, default=None, help="ball radius [m]")
+    parser.add_argument("--order", choices=("as-numbered", "random", "cells"),
+                        default="as-numbered", help="the numbering of the material points")
     args = parser.parse_args()
     epsilon = args.epsilon if args.epsilon is not None else run_epsilon(args.dir)
     z = np.load(args.dir / "checkpoint.npz")
@@ -76,9 +82,18 @@ def main():
     discarded = z["material_points/discarded"].astype(bool)
     failed = z["material_points/failed"].astype(bool)
     lam0 = z["material_points/lam0"] * (1 + 1e-6)
+    if args.order != "as-numbered":
+        if args.order == "random":
+            order = np.random.default_rng(0).permutation(len(points))
+        else:
+            spacing = maxent.support_radius(float(np.median(h)))
+            cells = CellList(nodes, CELL_FRACTION * spacing)
+            order = cells.visiting_order(points, np.arange(len(points), dtype=np.intc))
+        points, h, discarded, failed, lam0 = (a[order] for a in (points, h, discarded, failed,
+                                                                 lam0))
     support = maxent.support_radius(h)
     out = {"dir": str(args.dir), "threads": args.threads, "points": len(points),
-           "nodes": len(nodes), "epsilon_m": epsilon}
+           "nodes": len(nodes), "epsilon_m": epsilon, "order": args.order}
     with using_threads(args.threads):
         live = np.flatnonzero(~discarded).astype(np.intc)
         cells = CellList(nodes, CELL_FRACTION * float(np.median(support[live])))

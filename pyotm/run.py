@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, config as configuration, report
+from ._build import kernel_build
 from .errors import SimulationError, UserError
 from .observers import EnergyBalance, RunEnd
 from .output.checkpoint import (CHECKPOINT, MANIFEST as CHECKPOINT_MANIFEST, PIECES_DIR,
@@ -631,6 +632,7 @@ def _summarise(sim, case, config, out, status, error, totals, entries, body=None
         "mpi_rebalanced_points": sim.rebalanced_points,
         "peak_rss_mb_per_rank": totals.get("peak_rss_mb_per_rank"),
         "pyotm_version": __version__,
+        **kernel_build(),
         "phase_seconds": totals["phase_seconds"],
         "neighbour_list_builds": totals["neighbour_list_builds"],
         "neighbour_list_checks": totals["neighbour_list_checks"],
@@ -697,6 +699,7 @@ def _summarise_failed_rank(sim, case, config, observers, run_dir: Path, error: s
         "n_steps": sim.step_count, "t_end_s": sim.time, "wall_time_s": totals["wall_time_s"],
         "threads": sim.threads, "omp_proc_bind": proc_bind(), "mpi_ranks": sim.ranks.size,
         "pyotm_version": __version__,
+        **kernel_build(),
         "reference": case.reference, "parameters": {"config": config, **case.parameters},
     }
     try:

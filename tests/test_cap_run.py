@@ -41,8 +41,11 @@ def test_tiny_run_writes_every_output(tiny_run):
     for key in ("v_mid_final_m_per_s", "fragment_radius_mean_mm", "fragment_radius_std_mm",
                 "n_fragments", "eroded_mass_fraction", "discarded_mass_fraction", "drive_work_J",
                 "explosive_energy_J", "n_nodes", "n_material_points", "n_steps", "t_end_s",
-                "wall_time_s", "mp_steps_per_s", "threads", "pyotm_version", "parameters"):
+                "wall_time_s", "mp_steps_per_s", "threads", "pyotm_version",
+                "kernel_compiler", "kernel_compiler_options", "parameters"):
         assert key in summary, key
+    # the flags meson.build gives every kernel, as the compiler recorded them
+    assert {"-fopenmp", "-fno-math-errno"} <= set(summary["kernel_compiler_options"].split())
     assert summary["status"] == "finished" and summary["t_end_s"] >= 40e-6
     assert summary["n_material_points"] < 5000
     assert summary["neighbour_list_builds"] >= 1 and summary["epsilon_list_builds"] >= 1
