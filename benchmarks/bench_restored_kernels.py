@@ -13,7 +13,7 @@ discarded flags) and times, ``--repeat`` times each (the minimum and the median 
   default the run's ``erosion.epsilon_m`` from its summary.json) and their check at 0.95 eps.
 
 ``--order`` renumbers the material points first: ``random`` (a random permutation) or
-``cells`` (the visiting order of the nodes' cell list: neighbours in space neighbours in
+``cells`` (the visiting order of the nodes' cell list: points near in space are near in
 memory), to measure what the numbering of the points costs the kernels through the caches.
 
 Also prints an md5 of every result, so that two builds of the kernels (run the script in each
