@@ -53,7 +53,7 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
   real(8), intent(inout) :: lam(3, m), values(nout), gmat(3, 3, m), gvec(3, m)
   integer, intent(inout) :: iterations(m), status(m)
   integer :: p, k, kept, longest, first_try, q, first, count
-  real(8) :: lh(3), r(3), jac(3, 3), xp(3), hp, radius2
+  real(8) :: lh(3), r(3), jac(3, 3), xp(3), inv_h, radius2
   logical :: metric_given
   real(8), parameter :: identity(3, 3) = reshape([1d0, 0d0, 0d0, 0d0, 1d0, 0d0, 0d0, 0d0, 1d0], &
                                                  [3, 3])
@@ -66,7 +66,7 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
   do p = 1, m
     longest = max(longest, indptr(p + 1) - indptr(p))
   end do
-  !$omp parallel private(p, k, kept, first_try, q, first, count, lh, r, jac, xp, hp, dh, prior, &
+  !$omp parallel private(p, k, kept, first_try, q, first, count, lh, r, jac, xp, inv_h, dh, prior, &
   !$omp&  nval, slot, dc, d2)
   allocate(dh(3, max(longest, 1)), prior(max(longest, 1)), nval(max(longest, 1)), &
            slot(max(longest, 1)), dc(3, max(longest, 1)), d2(max(longest, 1)))
@@ -92,12 +92,12 @@ subroutine maxent_shape_functions(m, n, nnz, mm, mr, nout, ni, x, xa, h, gamma, 
     count = indptr(p + 1) - first
     if (use_compact == 0) values(first + 1:first + count) = 0d0
     xp = x(:, p)
-    hp = h(p)
+    inv_h = 1d0 / h(p)  ! a multiplication per coordinate: a division there cost more than the rest
     do k = 1, count
       q = indices(first + k) + 1
-      dc(1, k) = (xp(1) - xa(1, q)) / hp
-      dc(2, k) = (xp(2) - xa(2, q)) / hp
-      dc(3, k) = (xp(3) - xa(3, q)) / hp
+      dc(1, k) = (xp(1) - xa(1, q)) * inv_h
+      dc(2, k) = (xp(2) - xa(2, q)) * inv_h
+      dc(3, k) = (xp(3) - xa(3, q)) * inv_h
     end do
     if (metric_given) then
       do k = 1, count
@@ -241,7 +241,7 @@ subroutine maxent_moments(k, dh, prior, lh, nval, logz, r, jac)
   real(8), intent(in) :: dh(3, k), prior(k), lh(3)
   real(8), intent(out) :: nval(k), logz, r(3), jac(3, 3)
   integer :: a
-  real(8) :: fmax, z, na
+  real(8) :: fmax, z, inv_z, na
 
   fmax = -huge(1d0)
   do a = 1, k
@@ -256,8 +256,9 @@ subroutine maxent_moments(k, dh, prior, lh, nval, logz, r, jac)
   logz = fmax + log(z)
   r = 0.0d0
   jac = 0.0d0
+  inv_z = 1d0 / z  ! one division a point, not one a node
   do a = 1, k
-    na = nval(a) / z
+    na = nval(a) * inv_z
     nval(a) = na
     r(1) = r(1) + na * dh(1, a)
     r(2) = r(2) + na * dh(2, a)
