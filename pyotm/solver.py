@@ -478,9 +478,7 @@ class Simulation:
                                        float(np.max(mass[loaded], initial=-np.inf)))
         if not -least < LIGHT_NODE_FRACTION * largest:
             return
-        loaded_mass = self.ranks.concatenate(mass[loaded])
-        if not len(loaded_mass):
-            return
+        loaded_mass = self.ranks.concatenate(mass[loaded])  # not empty: the test above
         light = loaded[mass[loaded] < LIGHT_NODE_FRACTION * np.median(loaded_mass)]
         moved = f[light].copy()
         f[light] = 0.0
