@@ -221,6 +221,25 @@ def same_results(a, b, names=("velocity.csv", "energies.csv", "erosion.csv", "fr
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
 
+def test_the_tiny_cap_does_not_depend_on_the_verlet_skin(tmp_path):
+    """The nodal lists hold candidates, and a row's shape functions are those of its exact
+    support whatever else it holds (docs/maxent.md): two skins, whose lists hold different
+    candidates and are rebuilt (in part) at different steps, give the same run bit for bit,
+    fracture included."""
+    runs = []
+    for skin in (0.05, 0.3):
+        config = tmp_path / f"skin{skin}.toml"
+        config.write_text(f"[solver]\nskin = {skin}\n")
+        out = tmp_path / f"skin{skin}"
+        assert cli.main([*TINY, "--config", str(config), "--t-end", "16", "--frames", "1",
+                         "--out", str(out)]) == 0
+        runs.append(out)
+    thin, thick = (json.loads((out / "summary.json").read_text()) for out in runs)
+    assert thin["neighbour_list_builds"] > thick["neighbour_list_builds"] > 1
+    assert thin["eroded_mass_fraction"] > 0.01
+    same_results(*runs)
+
+
 def test_resume_after_a_kill_gives_the_uninterrupted_result(tmp_path, monkeypatch, whole_8us):
     args = [*TINY, "--t-end", "8", "--frames", "4"]
     whole, killed = whole_8us, tmp_path / "killed"
