@@ -12,9 +12,15 @@ discarded flags) and times, ``--repeat`` times each (the minimum and the median 
 - ``eps build`` / ``eps check``: the epsilon-lists of the intact points (``--epsilon`` [m], by
   default the run's ``erosion.epsilon_m`` from its summary.json) and their check at 0.95 eps.
 
+- ``forces`` / ``kinematics``: the nodal scatter of mass and forces and the material-point
+  update (``fortran/assembly.f90``) on those functions, with the checkpoint's stresses and
+  deformation gradients (the nodes moved by 0.1 µm).
+
 ``--order`` renumbers the material points first: ``random`` (a random permutation) or
 ``cells`` (the visiting order of the nodes' cell list: points near in space are near in
 memory), to measure what the numbering of the points costs the kernels through the caches.
+``--node-order`` renumbers the nodes alike: ``cells`` (their cell list's order) or ``random``.
+The forces are compared in the nodes' first numbering (``forces_l1``).
 
 Also prints an md5 of every result, so that two builds of the kernels (run the script in each
 venv, one after the other) can be shown to give the same functions and lists to the bit.
@@ -33,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pyotm import maxent
+from pyotm import assembly, maxent
 from pyotm._threads import using_threads
 from pyotm.neighbours import CELL_FRACTION, CellList, count_missing, within_radius
 from pyotm.solver import Problem
@@ -74,6 +80,8 @@ def main():
     parser.add_argument("--epsilon", type=float, default=None, help="ball radius [m]")
     parser.add_argument("--order", choices=("as-numbered", "random", "cells"),
                         default="as-numbered", help="the numbering of the material points")
+    parser.add_argument("--node-order", choices=("as-numbered", "random", "cells"),
+                        default="as-numbered", help="the numbering of the nodes")
     args = parser.parse_args()
     epsilon = args.epsilon if args.epsilon is not None else run_epsilon(args.dir)
     z = np.load(args.dir / "checkpoint.npz")
@@ -82,6 +90,8 @@ def main():
     discarded = z["material_points/discarded"].astype(bool)
     failed = z["material_points/failed"].astype(bool)
     lam0 = z["material_points/lam0"] * (1 + 1e-6)
+    mass, volume = z["material_points/mass"], z["material_points/volume"]
+    stress, F = z["material_points/stress"], z["material_points/F"]
     if args.order != "as-numbered":
         if args.order == "random":
             order = np.random.default_rng(0).permutation(len(points))
@@ -89,11 +99,20 @@ def main():
             spacing = maxent.support_radius(float(np.median(h)))
             cells = CellList(nodes, CELL_FRACTION * spacing)
             order = cells.visiting_order(points, np.arange(len(points), dtype=np.intc))
-        points, h, discarded, failed, lam0 = (a[order] for a in (points, h, discarded, failed,
-                                                                 lam0))
+        points, h, discarded, failed, lam0, mass, volume, stress, F = (
+            a[order] for a in (points, h, discarded, failed, lam0, mass, volume, stress, F))
+    node_order = np.arange(len(nodes))
+    if args.node_order == "random":
+        node_order = np.random.default_rng(1).permutation(len(nodes))
+    elif args.node_order == "cells":
+        node_order = CellList(nodes, CELL_FRACTION * maxent.support_radius(float(np.median(h)))
+                              ).order.astype(np.intp)
+    nodes = np.ascontiguousarray(nodes[node_order])
+    stress, F = np.ascontiguousarray(stress), np.ascontiguousarray(F)
     support = maxent.support_radius(h)
     out = {"dir": str(args.dir), "threads": args.threads, "points": len(points),
-           "nodes": len(nodes), "epsilon_m": epsilon, "order": args.order}
+           "nodes": len(nodes), "epsilon_m": epsilon, "order": args.order,
+           "node_order": args.node_order}
     with using_threads(args.threads):
         live = np.flatnonzero(~discarded).astype(np.intc)
         cells = CellList(nodes, CELL_FRACTION * float(np.median(support[live])))
@@ -112,6 +131,19 @@ def main():
         out["maxent_md5"] = digest(shape.values, shape.indices, shape.gradient_matrix,
                                    shape.gradient_offset, shape.lam, shape.iterations)
         out["support_nodes_per_point"] = round(float(shape.support_size[live].mean()), 1)
+
+        nodal_mass, force = np.empty(len(nodes)), np.empty((len(nodes), 3))
+        work = assembly.assembly_work(len(nodes))
+        mass_weight, force_weight = np.where(discarded, 0.0, mass), np.where(failed, 0.0, volume)
+        out["forces_s"], _ = timed(lambda: assembly.nodal_mass_and_force(
+            shape, mass_weight, force_weight, stress, nodal_mass, force, work), args.repeat)
+        first_numbering = np.empty_like(node_order)
+        first_numbering[node_order] = np.arange(len(nodes))
+        out["forces_l1"] = float(np.abs(force[first_numbering]).sum())
+        moved, x_points, F_new = nodes + 1e-7, points.copy(), np.empty_like(F)
+        V, J, low, high = volume.copy(), np.empty(m), np.empty(m), np.empty(m)
+        out["kinematics_s"], _ = timed(lambda: assembly.material_point_kinematics(
+            shape, moved, x_points, F, F_new, V, J, low, high, frozen=discarded), args.repeat)
 
         radius = (1 + Problem.skin) * support
         out["nodal_build_s"], (indptr, indices) = timed(
