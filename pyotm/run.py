@@ -255,6 +255,20 @@ def _rank_directory(ranks: Ranks, out: Path):
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def _check_same_points(saved, built, checkpoint: Path, ranks: Ranks) -> None:
+    """The material points of a checkpoint (a body, or a rank's ``PointShare``) are those the
+    case builds, point by point: their reference volumes agree. A checkpoint holds its points
+    by number, so one written by a pyotm that numbered the case differently would resume with
+    the state of each point on another one."""
+    ids = getattr(saved, "ids", None)
+    saved_volume = (saved.material_points if ids is not None else saved).volume0
+    volume = built.volume0 if ids is None else built.volume0[ids]
+    if not all(ranks.allgather(bool(np.array_equal(saved_volume, volume)))):  # on every rank
+        raise UserError(f"checkpoint {checkpoint} numbers its material points otherwise than "
+                        f"this pyotm builds the case (their reference volumes differ): resume "
+                        f"it with the pyotm version that wrote it (summary.json, pyotm_version)")
+
+
 def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks) -> dict:
     out = out.absolute()
     if not (out / CONFIG).is_file():
@@ -296,6 +310,7 @@ def _resume(build_case, out: Path, overrides: dict, progress: bool, ranks: Ranks
                             f"material points, but {out / CONFIG} makes {len(case.problem.nodes)} "
                             f"and {len(case.problem.material_points)}: config.toml was changed "
                             f"after the run started")
+        _check_same_points(mp, case.problem.material_points, checkpoint, ranks)
         if config != recorded and ranks.is_root:
             with atomic_write(out / CONFIG, "w") as handle:
                 handle.write(configuration.to_toml(config))

@@ -221,6 +221,31 @@ def same_results(a, b, names=("velocity.csv", "energies.csv", "erosion.csv", "fr
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
 
 
+def test_a_checkpoint_of_another_numbering_of_the_points_is_refused(tmp_path, capsys):
+    """A checkpoint holds its points by number: one whose points the case numbers otherwise
+    (as a pyotm that ordered its mesh differently would have) is refused on resume, in one
+    line, before any output changes (the run's log and its list of files aside), instead of
+    resuming each point's state on another."""
+    from pyotm.distributed import owned_points
+    from pyotm.output.checkpoint import save_checkpoint
+
+    out = tmp_path / "run"
+    assert cli.main([*TINY, "--t-end", "1", "--frames", "1", "--out", str(out)]) == 0
+    nodes, body, time_s, step, extra = load_checkpoint(out / "checkpoint.npz")
+    reordered = owned_points(body, np.arange(len(body))[::-1])
+    save_checkpoint(out / "checkpoint.npz", nodes=nodes, material_points=reordered,
+                    time=time_s, step=step, extra=extra)
+    before = {path: path.read_bytes() for path in out.rglob("*") if path.is_file()}
+    capsys.readouterr()
+    assert cli.main(["run", "--resume", str(out), "--t-end", "2", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "numbers its material points otherwise" in err[0], err
+    kept = {"run.log", ".pyotm-files"}
+    after = {path: path.read_bytes() for path in out.rglob("*")
+             if path.is_file() and path.name not in kept}
+    assert after == {p: b for p, b in before.items() if p.name not in kept}
+
+
 def test_the_tiny_cap_does_not_depend_on_the_verlet_skin(tmp_path):
     """The nodal lists hold candidates, and a row's shape functions are those of its exact
     support whatever else it holds (docs/maxent.md): two skins, whose lists hold different

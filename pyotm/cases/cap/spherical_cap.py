@@ -63,9 +63,20 @@ def disk_triangulation(radius: float, spacing: float, relaxation_sweeps: int = 1
     points = np.vstack([lattice, radius * np.stack([np.cos(phi), np.sin(phi)], axis=1)])
     n_free = len(lattice)
     _relax(points, n_free, radius, spacing, relaxation_sweeps)
-    triangles = Delaunay(points).simplices.astype(np.intc)
+    triangles = _raster_order(points, Delaunay(points).simplices.astype(np.intc), spacing)
     on_circle = np.arange(len(points)) >= n_free
     return points, triangles, on_circle
+
+
+def _raster_order(points: np.ndarray, triangles: np.ndarray, spacing: float) -> np.ndarray:
+    """``triangles`` in rows of ``spacing`` by their centroids, each row by x: Qhull lists its
+    simplices in no spatial order, and the material points of a layer follow the triangles,
+    so that consecutive points would gather and scatter their nodes from all over the disk,
+    through the caches (``benchmarks/bench_restored_kernels.py --order``). The mesh is the same
+    set of triangles."""
+    centroid = points[triangles].mean(axis=1)
+    row = np.floor((centroid[:, 1] - centroid[:, 1].min()) / spacing)
+    return np.ascontiguousarray(triangles[np.lexsort((centroid[:, 0], row))])
 
 
 def _check_disk(radius: float, spacing: float) -> None:
@@ -143,7 +154,7 @@ def sector_triangulation(radius: float, spacing: float, sector_deg: float,
     _relax(points, n_free, radius, spacing, relaxation_sweeps,
            slides=[(on_edge[:, e], edge_directions[e]) for e in range(2)],
            fixed=np.hypot(*points.T) <= tol)
-    triangles = Delaunay(points).simplices.astype(np.intc)
+    triangles = _raster_order(points, Delaunay(points).simplices.astype(np.intc), spacing)
     on_circle = np.arange(len(points)) >= n_free
     return points, triangles, on_circle, on_edge
 
