@@ -10,6 +10,10 @@ the run changes: they say whether the cut-off, not the shell, sets the supports'
 
     python benchmarks/support_sizes.py --resolution paper [--checkpoint RUN/checkpoint.npz]
         [--tol0 1e-5 1e-4 1e-3]
+    python benchmarks/support_sizes.py --config RUN/config.toml --checkpoint RUN/checkpoint.npz
+
+``--config``: the cap of a run's own configuration (a sector, other supports) instead of a
+preset's defaults.
 """
 
 from __future__ import annotations
@@ -53,24 +57,29 @@ def report(sim: Simulation, label: str, cut_offs: list[float]) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--resolution", default="default")
+    parser.add_argument("--config", help="a cap run's config.toml, instead of --resolution")
     parser.add_argument("--checkpoint", help="a checkpoint.npz of a run at that resolution")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--tol0", type=float, nargs="*", default=[],
                         help="other cut-offs of the prior, each in [the run's tol0, 1)")
     args = parser.parse_args()
-    config = configuration.validate(configuration.merge(
-        configuration.defaults("cap"), {"resolution": {"preset": args.resolution}},
-        "the command line"))
+    if args.config:
+        config = configuration.validate(configuration.load_toml(args.config))
+    else:
+        config = configuration.validate(configuration.merge(
+            configuration.defaults("cap"), {"resolution": {"preset": args.resolution}},
+            "the command line"))
+    label = config["resolution"]["preset"]
     sim = Simulation(cap_problem.build(config).problem, threads=args.threads)
     for tol0 in args.tol0:
         if not sim.problem.tol0 <= tol0 < 1:
             parser.error(f"--tol0 {tol0:g} must be in [{sim.problem.tol0:g}, 1): the run's lists "
                          "hold the nodes of its own cut-off only")
-    report(sim, f"{args.resolution}, t = 0", args.tol0)
+    report(sim, f"{label}, t = 0", args.tol0)
     if args.checkpoint:
         sim.restore(*load_checkpoint(args.checkpoint))
         sim.step()
-        report(sim, "%s, t = %.2f us" % (args.resolution, sim.time * 1e6), args.tol0)
+        report(sim, "%s, t = %.2f us" % (label, sim.time * 1e6), args.tol0)
 
 
 if __name__ == "__main__":

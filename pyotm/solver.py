@@ -996,9 +996,14 @@ class Simulation:
         """Continue from a checkpoint: ``nodes``, ``material_points`` and the scalars of
         :meth:`solver_state` at ``time`` after ``step`` steps. For a checkpoint of version 1
         (``pyotm.output.checkpoint``), which did not store the reference spacing, it is this
-        problem's."""
+        problem's. A checkpoint of another problem is a ValueError: other sizes, or (in one
+        process) points whose reference volumes are not this problem's, point by point."""
         if len(nodes) != len(self.nodes) or len(material_points) != self.n_points:
             raise ValueError("the checkpoint does not belong to this problem (sizes differ)")
+        if not self.distributed and not np.array_equal(material_points.volume0,
+                                                       self.material_points.volume0):
+            raise ValueError("the checkpoint does not belong to this problem (its points' "
+                             "reference volumes differ: another mesh, or another numbering)")
         if state.get("checkpoint_version") == 1:  # it had no reference spacing: the problem's
             if self.distributed:
                 raise ValueError("a checkpoint of version 1 cannot be resumed on several ranks")

@@ -97,6 +97,18 @@ def test_released_work_arrays_are_remade_and_the_run_goes_on_bitwise(eroding, tm
     continue_both(original, released)
 
 
+def test_a_checkpoint_of_the_points_in_another_order_is_refused(eroding):
+    """A checkpoint holds the points by number: the same body in another order (a mesh
+    numbered otherwise) is not this problem's, though every size agrees."""
+    from pyotm.distributed import owned_points
+
+    body = eroding.material_points
+    reordered = owned_points(body, np.arange(len(body))[::-1])
+    with pytest.raises(ValueError, match="reference volumes differ"):
+        tiny_cap().restore(eroding.nodes, reordered, eroding.time, eroding.step_count,
+                           eroding.solver_state())
+
+
 def test_a_version_1_checkpoint_is_read_into_the_dataclasses(tmp_path, monkeypatch):
     """Version 1 kept discarded, the stretches, lam0, force_external and
     displacement_previous in ``extra`` and had no reference spacing: written so, it restores
