@@ -11,7 +11,6 @@ discarded flags) and times, ``--repeat`` times each (the minimum and the median 
   support x (1 + skin / 2), as ``NodalNeighbourhoods`` builds and checks them;
 - ``eps build`` / ``eps check``: the epsilon-lists of the intact points (``--epsilon`` [m], by
   default the run's ``erosion.epsilon_m`` from its summary.json) and their check at 0.95 eps.
-
 - ``forces`` / ``kinematics``: the nodal scatter of mass and forces and the material-point
   update (``fortran/assembly.f90``) on those functions, with the checkpoint's stresses and
   deformation gradients (the nodes moved by 0.1 µm).

@@ -69,12 +69,12 @@ def main() -> None:
         config = configuration.validate(configuration.merge(
             configuration.defaults("cap"), {"resolution": {"preset": args.resolution}},
             "the command line"))
-    label = config["resolution"]["preset"]
-    sim = Simulation(cap_problem.build(config).problem, threads=args.threads)
-    for tol0 in args.tol0:
-        if not sim.problem.tol0 <= tol0 < 1:
-            parser.error(f"--tol0 {tol0:g} must be in [{sim.problem.tol0:g}, 1): the run's lists "
+    label, run_tol0 = config["resolution"]["preset"], config["solver"]["tol0"]
+    for tol0 in args.tol0:  # before the case is built: minutes at `paper`
+        if not run_tol0 <= tol0 < 1:
+            parser.error(f"--tol0 {tol0:g} must be in [{run_tol0:g}, 1): the run's lists "
                          "hold the nodes of its own cut-off only")
+    sim = Simulation(cap_problem.build(config).problem, threads=args.threads)
     report(sim, f"{label}, t = 0", args.tol0)
     if args.checkpoint:
         sim.restore(*load_checkpoint(args.checkpoint))

@@ -260,9 +260,10 @@ def _check_same_points(saved, built, checkpoint: Path, ranks: Ranks) -> None:
     case builds, point by point: their reference volumes agree. A checkpoint holds its points
     by number, so one written by a pyotm that numbered the case differently would resume with
     the state of each point on another one."""
-    ids = getattr(saved, "ids", None)
-    saved_volume = (saved.material_points if ids is not None else saved).volume0
-    volume = built.volume0 if ids is None else built.volume0[ids]
+    if hasattr(saved, "ids"):  # a share: the points of these global ids
+        saved_volume, volume = saved.material_points.volume0, built.volume0[saved.ids]
+    else:
+        saved_volume, volume = saved.volume0, built.volume0
     if not all(ranks.allgather(bool(np.array_equal(saved_volume, volume)))):  # on every rank
         raise UserError(f"checkpoint {checkpoint} numbers its material points otherwise than "
                         f"this pyotm builds the case (their reference volumes differ): resume "
